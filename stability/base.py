@@ -1,0 +1,161 @@
+"""Base car-following laws ``x'' = f(h, dv, v)``: the OVM and user-defined laws.
+
+A base law is one SymPy expression in the package's symbols :data:`~stability.symbols.h`
+(headway), :data:`~stability.symbols.dv` (relative speed) and :data:`~stability.symbols.v`
+(own speed), plus the sensitivity :data:`~stability.symbols.a` and any parameters. Both the
+stability engine (which differentiates it) and the simulator (which evaluates it) use this one
+expression.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Callable, Mapping
+
+import numpy as np
+import sympy as sp
+
+from .ovf import CosineOVF, OptimalVelocity
+from .symbols import Vp, a, dv, h, v
+
+__all__ = ["CarFollowingModel", "ovm", "V_function"]
+
+#: The undefined optimal velocity function used in symbolic templates.
+V_function = sp.Function("V")
+
+
+@dataclass(frozen=True, eq=False)
+class CarFollowingModel:
+    """A base car-following law ``x'' = f(h, dv, v)``.
+
+    Parameters
+    ----------
+    acceleration : sympy.Expr
+        ``f`` in the symbols ``h``, ``dv``, ``v``, the sensitivity ``a`` and the keys of
+        ``parameters``.
+    parameters : mapping of sympy.Symbol to float
+        Values of every other parameter in ``acceleration``.
+    name : str
+        Short label.
+    ovf : OptimalVelocity, optional
+        The optimal velocity function, for models built on one (used for ``V'(h)`` reports and
+        the degenerate-headway check).
+    template : sympy.Expr, optional
+        The same law with the OVF left as the undefined function :data:`V_function`, so that
+        symbolic results read ``V'(h)`` instead of the OVF's formula.
+
+    Examples
+    --------
+    >>> m = ovm()
+    >>> float(m.equilibrium_speed(22.0))
+    10.0
+    >>> [round(float(x), 6) for x in m.partials(22.0, 0.6)]
+    [0.628319, 0.0, -0.6]
+    """
+
+    acceleration: sp.Expr
+    parameters: Mapping[sp.Symbol, float] = field(default_factory=dict)
+    name: str = "custom"
+    ovf: OptimalVelocity | None = None
+    template: sp.Expr | None = None
+
+    def __post_init__(self) -> None:
+        allowed = {h, dv, v, a, *self.parameters}
+        unknown = self.acceleration.free_symbols - allowed
+        if unknown:
+            names = ", ".join(sorted(map(str, unknown)))
+            raise ValueError(f"acceleration law has symbols without values: {names}")
+
+    @cached_property
+    def law(self) -> sp.Expr:
+        """``f(h, dv, v; a)`` with every parameter but ``a`` substituted."""
+        return self.acceleration.subs(dict(self.parameters))
+
+    @cached_property
+    def numeric(self) -> Callable:
+        """``f(h, dv, v, a)`` as a NumPy function."""
+        return sp.lambdify((h, dv, v, a), self.law, "numpy")
+
+    @cached_property
+    def scalar(self) -> Callable:
+        """``f(h, dv, v, a)`` as a plain-float function (``math`` module; numba-compilable)."""
+        return sp.lambdify((h, dv, v, a), self.law, "math")
+
+    @cached_property
+    def _equilibrium(self) -> Callable:
+        sols = sp.solve(sp.Eq(self.law.subs(dv, 0), 0), v)
+        if len(sols) != 1:
+            raise NotImplementedError(
+                f"{self.name}: cannot solve f(h, 0, v) = 0 for a unique v symbolically"
+            )
+        return sp.lambdify((h, a), sols[0], "numpy")
+
+    def equilibrium_speed(self, headway, sensitivity: float = 1.0):
+        """Speed ``v`` with ``f(h, 0, v) = 0``, m/s."""
+        hw = np.asarray(headway, dtype=float)
+        return np.broadcast_to(np.asarray(self._equilibrium(hw, sensitivity), float), hw.shape) + 0.0
+
+    @cached_property
+    def _partials(self) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
+        return tuple(sp.diff(self.law, s) for s in (h, dv, v))
+
+    @cached_property
+    def _partials_numeric(self) -> Callable:
+        return sp.lambdify((h, dv, v, a), list(self._partials), "numpy")
+
+    def partials(self, headway, sensitivity, speed=None, rel_speed=0.0):
+        """``(f_h, f_dv, f_v)`` at headway ``h``, relative speed 0 and the equilibrium speed.
+
+        Parameters
+        ----------
+        headway, sensitivity : float or array_like
+            Broadcast together.
+        speed : float or array_like, optional
+            Own speed; default the equilibrium speed at ``headway``.
+        """
+        hw, sens = np.broadcast_arrays(np.asarray(headway, float), np.asarray(sensitivity, float))
+        if speed is None:
+            speed = self.equilibrium_speed(hw, sens)
+        out = self._partials_numeric(hw, rel_speed, speed, sens)
+        return tuple(np.broadcast_to(np.asarray(x, dtype=float), hw.shape) + 0.0 for x in out)
+
+    @cached_property
+    def symbolic_partials(self) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
+        """``(f_h, f_dv, f_v)`` at equilibrium as SymPy expressions (``V'`` as the symbol ``V'``)."""
+        law = self.law if self.template is None else self.template
+        out = []
+        for s in (h, dv, v):
+            d = sp.diff(law, s).subs(sp.Derivative(V_function(h), h), Vp)
+            out.append(sp.simplify(d.subs(dv, 0)))
+        return tuple(out)
+
+    @cached_property
+    def affine_in_sensitivity(self) -> bool:
+        """Whether every partial derivative is affine in ``a`` (enables the fast D-partition)."""
+        return all(sp.simplify(sp.diff(d, a, 2)) == 0 for d in self._partials)
+
+    def slope(self, headway):
+        """``V'(h)`` of the model's OVF, 1/s (``nan`` for a model without one)."""
+        if self.ovf is None:
+            return np.full(np.shape(headway), np.nan)
+        return self.ovf.derivative(headway)
+
+
+def ovm(V: OptimalVelocity | None = None) -> CarFollowingModel:
+    """Bando's optimal velocity model ``x'' = a [V(h) - v]`` (paper eq. ``ch3_OVM1``).
+
+    Parameters
+    ----------
+    V : OptimalVelocity, optional
+        Default: the paper's :class:`~stability.ovf.CosineOVF` ``(7, 37, 20)``.
+
+    Examples
+    --------
+    >>> ovm().law
+    a*(-v + 10.0 - 10.0*cos(pi*(Min(37.0, Max(7.0, h)) - 7.0)/30.0))
+    """
+    V = CosineOVF() if V is None else V
+    return CarFollowingModel(
+        a * (V.expression - v), {}, name="OVM", ovf=V, template=a * (V_function(h) - v)
+    )

@@ -1,0 +1,338 @@
+"""Symbolic linearization of a platoon ring and its block-circulant reduction per Fourier mode.
+
+Around the steady state, write ``x_j(t) = x*_j(t) + xi_j e^{lambda t}``. Each vehicle's law
+(:mod:`stability.platoon`) is linearized with SymPy: every effective headway ``H_k`` is a
+linear expression in delayed positions, and the chain rule gives
+
+    delta x_i'' = sum_k w_k [f_h dH_k + f_dv d(dH_k/dt)] + f_v delta v_i       (at t - tau_r).
+
+The ring is ``m`` copies of a cell of ``n`` vehicles, so the linear system is block-circulant;
+the Fourier mode ``xi_{c+1} = e^{i theta} xi_c`` of the cells reduces it to one ``n x n``
+matrix function per mode,
+
+    P(lambda, theta) = lambda^2 I - E(tau_r) [ F_v lambda + sum_e c_e lambda^{s_e} E(tau_e) e^{i theta m_e} ],
+
+whose determinant is the mode's characteristic function (``E`` is the delay factor of
+:mod:`stability.delays`). When all terms are linearized at one point (delays on whole headways,
+the paper's reading) this is ``lambda^2 I - E(tau_r)[f_v lambda + (f_h + f_dv lambda) K(lambda, theta)]``
+with a coupling matrix ``K`` that depends on neither the headway nor the sensitivity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import sympy as sp
+
+from .arrangement import Arrangement
+from .delays import DelayMethod
+from .equilibrium import equilibrium, term_headways
+from .platoon import PlatoonModel
+from .symbols import lam as lam_sym
+from .symbols import p as p_sym
+from .symbols import tau_b, tau_f, tau_r, theta as theta_sym
+
+__all__ = ["LinearRing", "DelaySystem", "F_h", "F_dv", "F_v"]
+
+#: Partial derivatives of the base law at the equilibrium, as symbols.
+F_h, F_dv, F_v = sp.symbols("f_h f_Delta_v f_v")
+
+
+@dataclass(frozen=True)
+class DelaySystem:
+    """A linear delay system ``u'(t) = sum_j B_j u(t - lags_j)`` (``lags[0] == 0``).
+
+    ``u = (xi, xi')`` of one Fourier mode; matrices are complex ``2n x 2n``.
+    """
+
+    lags: tuple[float, ...]
+    matrices: tuple[np.ndarray, ...]
+
+    @property
+    def dimension(self) -> int:
+        return self.matrices[0].shape[0]
+
+    def characteristic_matrix(self, lam) -> np.ndarray:
+        """``lam I - sum_j B_j exp(-lam lags_j)``, batched over ``lam``."""
+        lam = np.asarray(lam, dtype=complex)
+        eye = np.eye(self.dimension)
+        out = lam[..., None, None] * eye
+        for lag, B in zip(self.lags, self.matrices):
+            out = out - np.exp(-lam * lag)[..., None, None] * B
+        return out
+
+
+class LinearRing:
+    """The linearization of a :class:`~stability.platoon.PlatoonModel` on a ring of cells.
+
+    Parameters
+    ----------
+    model : PlatoonModel
+    arrangement : Arrangement
+        The repeating cell.
+
+    Examples
+    --------
+    >>> from stability import PlatoonModel, Arrangement, LinearRing
+    >>> ring = LinearRing(PlatoonModel("none"), Arrangement.uniform(2))
+    >>> ring.linearized_laws[1]
+    f_h*(-x_{i+0}(t) + x_{i+1}(t)) + f_v*v_{i+0}(t)
+    """
+
+    def __init__(self, model: PlatoonModel, arrangement: Arrangement) -> None:
+        self.model = model
+        self.arrangement = arrangement
+        self.laws = model.laws(arrangement)
+        self.n = arrangement.size
+        #: All terms linearized at one point: the fast coupling-matrix path applies.
+        self.common_point = model.delay_target == "headway" or (model.tau_f == 0 and model.tau_b == 0)
+        self._symbols: dict[tuple, sp.Symbol] = {}
+        self._linearize()
+
+    # -- symbolic linearization -------------------------------------------------------------
+    def _state(self, kind: str, offset: int, lag: sp.Expr) -> sp.Symbol:
+        key = (kind, offset, lag)
+        if key not in self._symbols:
+            lagtxt = "t" if lag == 0 else f"t - {sp.sstr(lag)}"
+            self._symbols[key] = sp.Symbol(f"{kind}_{{i{offset:+d}}}({lagtxt})")
+        return self._symbols[key]
+
+    def _partial_symbols(self, q: int, k: int) -> tuple[sp.Symbol, sp.Symbol, sp.Symbol]:
+        if self.common_point:
+            return F_h, F_dv, F_v
+        return sp.symbols(f"f_h^({q};{k}) f_Delta_v^({q};{k}) f_v^({q};{k})")
+
+    def _linearize(self) -> None:
+        remote_only = self.model.delay_target == "remote"
+        laws_lin: list[sp.Expr] = []
+        rows: list[tuple] = []
+        self._term_points: list[tuple[int, int]] = []
+        for q, law in enumerate(self.laws):
+            expr = sp.S.Zero
+            for k, term in enumerate(law.terms):
+                fh, fdv, fv = self._partial_symbols(q, k)
+                if not self.common_point:
+                    self._term_points.append((q, k))
+                sign = 1 if term.offset > 0 else -1
+                self_lag = sp.S.Zero if remote_only else term.delay
+                X_rem, X_self = (self._state("x", term.offset, term.delay), self._state("x", 0, self_lag))
+                V_rem, V_self = (self._state("v", term.offset, term.delay), self._state("v", 0, self_lag))
+                H = sign * (X_rem - X_self) / term.gaps
+                DV = sign * (V_rem - V_self) / term.gaps
+                states = [X_rem, X_self, V_rem, V_self]
+                # chain rule: the base law's partials times the headway's own derivatives
+                dH = sum(sp.diff(H, s) * s for s in states)
+                dDV = sum(sp.diff(DV, s) * s for s in states)
+                expr += term.weight * (fh * dH + fdv * dDV + fv * self._state("v", 0, sp.S.Zero))
+            laws_lin.append(sp.expand(expr))
+        if self.common_point:
+            self._term_points = [(0, 0)]
+        #: Linearized acceleration of each cell vehicle (rear to front), in delayed states;
+        #: every state is further delayed by the reaction time ``tau_r``.
+        self.linearized_laws = [sp.collect(e, [F_h, F_dv, F_v]) for e in laws_lin]
+        point_index = {pt: i for i, pt in enumerate(self._term_points)}
+        inverse = {s: key for key, s in self._symbols.items()}
+        vals = self.model.values
+        for q, expr in enumerate(laws_lin):
+            for s in sorted(expr.free_symbols & set(inverse), key=str):
+                kind, offset, lag = inverse[s]
+                coeff = sp.expand(expr.coeff(s))
+                for (qq, kk) in self._term_points:
+                    syms = self._partial_symbols(qq, kk)
+                    for pi, F in enumerate(syms):
+                        factor = float(coeff.coeff(F).subs(vals))
+                        if factor != 0.0:
+                            col = (q + offset) % self.n
+                            shift = (q + offset) // self.n
+                            rows.append((q, col, shift, float(lag.subs(vals)), 0 if kind == "x" else 1,
+                                         point_index[(qq, kk)], pi, factor, lag))
+        arr = list(zip(*rows))
+        self._row, self._col, self._shift = (np.array(x, dtype=int) for x in arr[:3])
+        self._lag = np.array(arr[3], dtype=float)
+        self._kind, self._point, self._partial = (np.array(x, dtype=int) for x in arr[4:7])
+        self._factor = np.array(arr[7], dtype=float)
+        self._lag_sym = list(arr[8])
+        self._check_structure()
+
+    def _check_structure(self) -> None:
+        """In the common-point case the dv-couplings mirror the headway couplings exactly."""
+        if not self.common_point:
+            return
+        x = self._kind == 0
+        dvm = (self._kind == 1) & (self._partial == 1)
+        key = lambda m: sorted(zip(self._row[m], self._col[m], self._shift[m], self._lag[m], self._factor[m]))
+        if key(x) != key(dvm) or np.any(self._partial[x] != 0):
+            raise RuntimeError("internal: headway and relative-speed couplings differ")
+
+    @property
+    def reaction_delay(self) -> float:
+        return float(self.model.reaction_delay)
+
+    @cached_property
+    def lags(self) -> tuple[float, ...]:
+        """Distinct communication lags of the couplings (0 first)."""
+        return tuple(sorted(set(self._lag.tolist()) | {0.0}))
+
+    # -- numeric evaluation -----------------------------------------------------------------
+    def partial_values(self, h: float, a: float) -> np.ndarray:
+        """``(f_h, f_dv, f_v)`` at every linearization point, shape ``(points, 3)``."""
+        base = self.model.base
+        if self.common_point:
+            return np.array(base.partials(float(h), float(a)), dtype=float)[None, :]
+        eq = equilibrium(self.model, self.arrangement, float(h), float(a))
+        hs = term_headways(self.model, self.laws, eq.headways, eq.speed)
+        return np.array([base.partials(hs[q][k], float(a), speed=eq.speed) for q, k in self._term_points])
+
+    def coupling_matrix(self, lam, theta: float, method: DelayMethod | str = "exact") -> np.ndarray:
+        """The coupling matrix ``K(lambda, theta)`` (common-point case), batched over ``lam``.
+
+        Examples
+        --------
+        >>> from stability import PlatoonModel, Arrangement, LinearRing
+        >>> K = LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1)).coupling_matrix(0.0, np.pi)
+        >>> complex(K[0, 0])
+        (-2+0j)
+        """
+        if not self.common_point:
+            raise ValueError("the coupling matrix needs all terms linearized at one point")
+        method = DelayMethod.parse(method)
+        lam = np.asarray(lam, dtype=complex)
+        x = self._kind == 0
+        K = np.zeros(lam.shape + (self.n, self.n), dtype=complex)
+        phase = np.exp(1j * theta * self._shift[x])
+        for lag in self.lags:
+            sel = self._lag[x] == lag
+            if not np.any(sel):
+                continue
+            M = np.zeros((self.n, self.n), dtype=complex)
+            np.add.at(M, (self._row[x][sel], self._col[x][sel]), self._factor[x][sel] * phase[sel])
+            K = K + method.factor(lam, lag)[..., None, None] * M
+        return K
+
+    def mode_matrix(self, lam, theta: float, h: float, a: float,
+                    method: DelayMethod | str = "exact", partials: np.ndarray | None = None) -> np.ndarray:
+        """``P(lambda, theta)`` at headway ``h`` and sensitivity ``a``, batched over ``lam``."""
+        method = DelayMethod.parse(method)
+        lam = np.asarray(lam, dtype=complex)
+        pv = self.partial_values(h, a) if partials is None else partials
+        coeff = self._factor * pv[self._point, self._partial]
+        phase = np.exp(1j * theta * self._shift)
+        P = np.zeros(lam.shape + (self.n, self.n), dtype=complex)
+        for lag in self.lags:
+            for kind in (0, 1):
+                sel = (self._lag == lag) & (self._kind == kind)
+                if not np.any(sel):
+                    continue
+                M = np.zeros((self.n, self.n), dtype=complex)
+                np.add.at(M, (self._row[sel], self._col[sel]), coeff[sel] * phase[sel])
+                w = method.factor(lam, lag) * (lam if kind else 1.0)
+                P = P - w[..., None, None] * M
+        P = method.factor(lam, self.reaction_delay)[..., None, None] * P
+        return P + (lam**2)[..., None, None] * np.eye(self.n)
+
+    def characteristic(self, lam, theta: float, h: float, a: float,
+                       method: DelayMethod | str = "exact") -> np.ndarray:
+        """The characteristic function ``det P(lambda, theta)``, batched over ``lam``."""
+        return np.linalg.det(self.mode_matrix(lam, theta, h, a, method))
+
+    def delay_system(self, theta: float, h: float, a: float) -> DelaySystem:
+        """Mode ``theta`` as a first-order delay system in ``u = (xi, xi')`` (exact delays)."""
+        pv = self.partial_values(h, a)
+        coeff = self._factor * pv[self._point, self._partial] * np.exp(1j * theta * self._shift)
+        n = self.n
+        total = self._lag + self.reaction_delay
+        lags = sorted(set(total.tolist()) | {0.0})
+        mats = []
+        for lag in lags:
+            B = np.zeros((2 * n, 2 * n), dtype=complex)
+            if lag == 0.0:
+                B[:n, n:] = np.eye(n)
+            sel = total == lag
+            np.add.at(B, (n + self._row[sel], self._col[sel] + n * self._kind[sel]), coeff[sel])
+            mats.append(B)
+        return DelaySystem(tuple(lags), tuple(mats))
+
+    def matrix_polynomial(self, theta: float, h: float, a: float, method: DelayMethod | str) -> np.ndarray:
+        """Coefficients ``C_j`` (lowest power first) of ``Q(lambda) P(lambda, theta)``.
+
+        ``Q`` is the product of the rational treatment's denominators (one per distinct delay),
+        so the result is a matrix polynomial whose eigenvalues are the characteristic roots plus,
+        possibly, zeros of ``Q`` (Pade poles, all in the left half-plane). Shape ``(d+1, n, n)``.
+        """
+        method = DelayMethod.parse(method)
+        if method.is_exact and (len(self.lags) > 1 or self.reaction_delay > 0):
+            raise ValueError("exact delays do not give a matrix polynomial")
+        pv = self.partial_values(h, a)
+        coeff = self._factor * pv[self._point, self._partial] * np.exp(1j * theta * self._shift)
+        P = np.polynomial.polynomial
+        rat = {}
+        for lag in set(self.lags) | {self.reaction_delay}:
+            num, den = method.polynomials(lag) if lag else (np.ones(1), np.ones(1))
+            rat[lag] = (num[::-1], den[::-1])  # lowest power first
+        comm = [lag for lag in self.lags if lag]
+        den_all = np.ones(1)
+        for lag in comm:
+            den_all = P.polymul(den_all, rat[lag][1])
+        den_r = rat[self.reaction_delay][1] if self.reaction_delay else np.ones(1)
+        Q = P.polymul(den_all, den_r)
+        num_r = rat[self.reaction_delay][0] if self.reaction_delay else np.ones(1)
+        terms: list[tuple[np.ndarray, np.ndarray]] = [(P.polymul(Q, [0, 0, 1]), np.eye(self.n, dtype=complex))]
+        for lag in self.lags:
+            scal = num_r.copy()
+            scal = P.polymul(scal, rat[lag][0] if lag else np.ones(1))
+            for other in comm:
+                if other != lag:
+                    scal = P.polymul(scal, rat[other][1])
+            for kind in (0, 1):
+                sel = (self._lag == lag) & (self._kind == kind)
+                if not np.any(sel):
+                    continue
+                M = np.zeros((self.n, self.n), dtype=complex)
+                np.add.at(M, (self._row[sel], self._col[sel]), coeff[sel])
+                terms.append((-P.polymul(scal, [0, 1]) if kind else -scal, M))
+        deg = max(len(s) for s, _ in terms) - 1
+        C = np.zeros((deg + 1, self.n, self.n), dtype=complex)
+        for s, M in terms:
+            C[: len(s)] += s[:, None, None] * M
+        return C
+
+    # -- symbolic characteristic function ---------------------------------------------------
+    def symbolic_mode_matrix(self, theta: sp.Expr | float | None = None,
+                             method: DelayMethod | str = "exact") -> sp.Matrix:
+        """``P(lambda, theta)`` as a SymPy matrix in ``lambda``, ``theta``, ``a``, ``V'``, ``p``, delays.
+
+        The base law's partials come from :attr:`CarFollowingModel.symbolic_partials`.
+        """
+        if not self.common_point:
+            raise ValueError("symbolic mode matrices are available for delays on whole headways")
+        method = DelayMethod.parse(method)
+        th = theta_sym if theta is None else sp.sympify(theta)
+        fh, fdv, fv = self.model.base.symbolic_partials
+        pconn = p_sym if self.model.connection == "twoway" else 0
+        P = sp.zeros(self.n, self.n)
+        lam = lam_sym
+        inverse = {s: key for key, s in self._symbols.items()}
+        for q, expr in enumerate(self.linearized_laws):
+            e = expr.subs({F_h: fh, F_dv: fdv, F_v: fv})
+            for s in e.free_symbols & set(inverse):
+                kind, offset, lag = inverse[s]
+                c = sp.expand(e).coeff(s).subs(p_sym, pconn)
+                col, shift = (q + offset) % self.n, (q + offset) // self.n
+                factor = c * method.symbolic(lam, lag) * sp.exp(sp.I * th * shift) * (lam if kind == "v" else 1)
+                P[q, col] -= factor
+        P = P * method.symbolic(lam, tau_r) if self.model.reaction_delay else P
+        return P + lam**2 * sp.eye(self.n)
+
+    def symbolic_characteristic(self, theta: sp.Expr | float | None = None,
+                                method: DelayMethod | str = "exact") -> sp.Expr:
+        """The mode's characteristic function ``det P(lambda, theta)`` as a SymPy expression.
+
+        Examples
+        --------
+        >>> from stability import PlatoonModel, Arrangement, LinearRing
+        >>> LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1)).symbolic_characteristic()
+        V'*a*(1 - exp(I*theta)) + a*lambda + lambda**2
+        """
+        return sp.expand(self.symbolic_mode_matrix(theta, method).det(method="berkowitz"))
