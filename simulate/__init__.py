@@ -1,0 +1,1 @@
+"""Time-domain ring-road simulation of the platoon models of :mod:`stability`."""
