@@ -48,7 +48,7 @@ class CarFollowingModel:
     Examples
     --------
     >>> m = ovm()
-    >>> float(m.equilibrium_speed(22.0))
+    >>> round(float(m.equilibrium_speed(22.0)), 12)
     10.0
     >>> [round(float(x), 6) for x in m.partials(22.0, 0.6)]
     [0.628319, 0.0, -0.6]
@@ -152,8 +152,8 @@ def ovm(V: OptimalVelocity | None = None) -> CarFollowingModel:
 
     Examples
     --------
-    >>> ovm().law
-    a*(-v + 10.0 - 10.0*cos(pi*(Min(37.0, Max(7.0, h)) - 7.0)/30.0))
+    >>> ovm().template
+    a*(-v + V(h))
     """
     V = CosineOVF() if V is None else V
     return CarFollowingModel(

@@ -75,7 +75,7 @@ def equilibrium(
     --------
     >>> from stability import PlatoonModel, Arrangement
     >>> eq = equilibrium(PlatoonModel("twoway"), Arrangement.uniform(4), 22.0)
-    >>> eq.headways.tolist(), eq.speed
+    >>> eq.headways.tolist(), round(eq.speed, 12)
     ([22.0, 22.0, 22.0, 22.0], 10.0)
     """
     n = arrangement.size

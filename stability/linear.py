@@ -21,7 +21,8 @@ with a coupling matrix ``K`` that depends on neither the headway nor the sensiti
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
+from typing import Callable
 
 import numpy as np
 import sympy as sp
@@ -29,7 +30,7 @@ import sympy as sp
 from .arrangement import Arrangement
 from .delays import DelayMethod
 from .equilibrium import equilibrium, term_headways
-from .platoon import PlatoonModel
+from .platoon import PlatoonModel, VehicleLaw
 from .symbols import lam as lam_sym
 from .symbols import p as p_sym
 from .symbols import tau_b, tau_f, tau_r, theta as theta_sym
@@ -38,6 +39,64 @@ __all__ = ["LinearRing", "DelaySystem", "F_h", "F_dv", "F_v"]
 
 #: Partial derivatives of the base law at the equilibrium, as symbols.
 F_h, F_dv, F_v = sp.symbols("f_h f_Delta_v f_v")
+
+_VALUE_SYMBOLS = (p_sym, tau_f, tau_b, tau_r)
+
+
+@lru_cache(maxsize=None)
+def _state(kind: str, offset: int, lag: sp.Expr) -> sp.Symbol:
+    """The symbol of a delayed state ``x_{i+offset}(t - lag)`` or ``v_{i+offset}(t - lag)``."""
+    lagtxt = "t" if lag == 0 else f"t - {sp.sstr(lag)}"
+    return sp.Symbol(f"{kind}_{{i{offset:+d}}}({lagtxt})")
+
+
+@dataclass(frozen=True)
+class _LinearLaw:
+    expression: sp.Expr
+    #: (kind, offset, lag, term index, partial index, factor) per linear coupling
+    entries: tuple[tuple, ...]
+    numeric: Callable
+
+
+@lru_cache(maxsize=None)
+def _linearize_law(law: VehicleLaw, remote_only: bool, common_point: bool) -> _LinearLaw:
+    """Linearize one vehicle law symbolically (cached: laws repeat around a ring)."""
+    expr = sp.S.Zero
+    partials = []
+    for k, term in enumerate(law.terms):
+        fh, fdv, fv = (F_h, F_dv, F_v) if common_point else sp.symbols(
+            f"f_h^({k}) f_Delta_v^({k}) f_v^({k})")
+        partials.append((fh, fdv, fv))
+        sign = 1 if term.offset > 0 else -1
+        self_lag = sp.S.Zero if remote_only else term.delay
+        X_rem, X_self = _state("x", term.offset, term.delay), _state("x", 0, self_lag)
+        V_rem, V_self = _state("v", term.offset, term.delay), _state("v", 0, self_lag)
+        H = sign * (X_rem - X_self) / term.gaps
+        DV = sign * (V_rem - V_self) / term.gaps
+        states = (X_rem, X_self, V_rem, V_self)
+        # chain rule: the base law's partials times the headway's own derivatives
+        dH = sum(sp.diff(H, s) * s for s in states)
+        dDV = sum(sp.diff(DV, s) * s for s in states)
+        expr += term.weight * (fh * dH + fdv * dDV + fv * _state("v", 0, sp.S.Zero))
+    expr = sp.expand(expr)
+    keys = {}
+    for term in law.terms:
+        for lag in (term.delay, sp.S.Zero):
+            for off in (term.offset, 0):
+                for kind in ("x", "v"):
+                    keys[_state(kind, off, lag)] = (kind, off, lag)
+    entries = []
+    for s in sorted(expr.free_symbols & set(keys), key=str):
+        kind, offset, lag = keys[s]
+        coeff = sp.expand(expr.coeff(s))
+        for k, syms in enumerate(partials if not common_point else partials[:1]):
+            for pi, F in enumerate(syms):
+                factor = coeff.coeff(F)
+                if factor != 0:
+                    entries.append((kind, offset, lag, k, pi, factor))
+    numeric = sp.lambdify(_VALUE_SYMBOLS, ([e[5] for e in entries], [e[2] for e in entries]), "math")
+    collected = sp.collect(expr, [x for syms in partials for x in syms])
+    return _LinearLaw(collected, tuple(entries), numeric)
 
 
 @dataclass(frozen=True)
@@ -78,7 +137,7 @@ class LinearRing:
     >>> from stability import PlatoonModel, Arrangement, LinearRing
     >>> ring = LinearRing(PlatoonModel("none"), Arrangement.uniform(2))
     >>> ring.linearized_laws[1]
-    f_h*(-x_{i+0}(t) + x_{i+1}(t)) + f_v*v_{i+0}(t)
+    f_Delta_v*(-v_{i+0}(t) + v_{i+1}(t)) + f_h*(-x_{i+0}(t) + x_{i+1}(t)) + f_v*v_{i+0}(t)
     """
 
     def __init__(self, model: PlatoonModel, arrangement: Arrangement) -> None:
@@ -88,73 +147,51 @@ class LinearRing:
         self.n = arrangement.size
         #: All terms linearized at one point: the fast coupling-matrix path applies.
         self.common_point = model.delay_target == "headway" or (model.tau_f == 0 and model.tau_b == 0)
-        self._symbols: dict[tuple, sp.Symbol] = {}
         self._linearize()
 
     # -- symbolic linearization -------------------------------------------------------------
-    def _state(self, kind: str, offset: int, lag: sp.Expr) -> sp.Symbol:
-        key = (kind, offset, lag)
-        if key not in self._symbols:
-            lagtxt = "t" if lag == 0 else f"t - {sp.sstr(lag)}"
-            self._symbols[key] = sp.Symbol(f"{kind}_{{i{offset:+d}}}({lagtxt})")
-        return self._symbols[key]
-
-    def _partial_symbols(self, q: int, k: int) -> tuple[sp.Symbol, sp.Symbol, sp.Symbol]:
-        if self.common_point:
-            return F_h, F_dv, F_v
-        return sp.symbols(f"f_h^({q};{k}) f_Delta_v^({q};{k}) f_v^({q};{k})")
-
     def _linearize(self) -> None:
         remote_only = self.model.delay_target == "remote"
-        laws_lin: list[sp.Expr] = []
+        vals = self.model.values
+        args = [vals[s] for s in _VALUE_SYMBOLS]
         rows: list[tuple] = []
         self._term_points: list[tuple[int, int]] = []
         for q, law in enumerate(self.laws):
-            expr = sp.S.Zero
-            for k, term in enumerate(law.terms):
-                fh, fdv, fv = self._partial_symbols(q, k)
-                if not self.common_point:
-                    self._term_points.append((q, k))
-                sign = 1 if term.offset > 0 else -1
-                self_lag = sp.S.Zero if remote_only else term.delay
-                X_rem, X_self = (self._state("x", term.offset, term.delay), self._state("x", 0, self_lag))
-                V_rem, V_self = (self._state("v", term.offset, term.delay), self._state("v", 0, self_lag))
-                H = sign * (X_rem - X_self) / term.gaps
-                DV = sign * (V_rem - V_self) / term.gaps
-                states = [X_rem, X_self, V_rem, V_self]
-                # chain rule: the base law's partials times the headway's own derivatives
-                dH = sum(sp.diff(H, s) * s for s in states)
-                dDV = sum(sp.diff(DV, s) * s for s in states)
-                expr += term.weight * (fh * dH + fdv * dDV + fv * self._state("v", 0, sp.S.Zero))
-            laws_lin.append(sp.expand(expr))
+            lin = _linearize_law(law, remote_only, self.common_point)
+            if not self.common_point:
+                first = len(self._term_points)
+                self._term_points.extend((q, k) for k in range(len(law.terms)))
+            factors, lags = lin.numeric(*args)
+            for (kind, offset, _lag, k, pi, _f), factor, lag in zip(lin.entries, factors, lags):
+                if factor == 0.0:
+                    continue
+                point = 0 if self.common_point else first + k
+                rows.append((q, (q + offset) % self.n, (q + offset) // self.n, float(lag),
+                             0 if kind == "x" else 1, point, pi, float(factor)))
         if self.common_point:
             self._term_points = [(0, 0)]
-        #: Linearized acceleration of each cell vehicle (rear to front), in delayed states;
-        #: every state is further delayed by the reaction time ``tau_r``.
-        self.linearized_laws = [sp.collect(e, [F_h, F_dv, F_v]) for e in laws_lin]
-        point_index = {pt: i for i, pt in enumerate(self._term_points)}
-        inverse = {s: key for key, s in self._symbols.items()}
-        vals = self.model.values
-        for q, expr in enumerate(laws_lin):
-            for s in sorted(expr.free_symbols & set(inverse), key=str):
-                kind, offset, lag = inverse[s]
-                coeff = sp.expand(expr.coeff(s))
-                for (qq, kk) in self._term_points:
-                    syms = self._partial_symbols(qq, kk)
-                    for pi, F in enumerate(syms):
-                        factor = float(coeff.coeff(F).subs(vals))
-                        if factor != 0.0:
-                            col = (q + offset) % self.n
-                            shift = (q + offset) // self.n
-                            rows.append((q, col, shift, float(lag.subs(vals)), 0 if kind == "x" else 1,
-                                         point_index[(qq, kk)], pi, factor, lag))
         arr = list(zip(*rows))
         self._row, self._col, self._shift = (np.array(x, dtype=int) for x in arr[:3])
         self._lag = np.array(arr[3], dtype=float)
         self._kind, self._point, self._partial = (np.array(x, dtype=int) for x in arr[4:7])
         self._factor = np.array(arr[7], dtype=float)
-        self._lag_sym = list(arr[8])
         self._check_structure()
+
+    @cached_property
+    def linearized_laws(self) -> list[sp.Expr]:
+        """Linearized acceleration of each cell vehicle (rear to front), in delayed states.
+
+        Every state is further delayed by the reaction time ``tau_r``.
+        """
+        remote_only = self.model.delay_target == "remote"
+        out = []
+        for q, law in enumerate(self.laws):
+            expr = _linearize_law(law, remote_only, self.common_point).expression
+            if not self.common_point:
+                expr = expr.subs({s: sp.Symbol(str(s).replace("(", f"({q};"))
+                                  for s in expr.free_symbols if str(s).startswith("f_")})
+            out.append(expr)
+        return out
 
     def _check_structure(self) -> None:
         """In the common-point case the dv-couplings mirror the headway couplings exactly."""
@@ -192,8 +229,8 @@ class LinearRing:
         --------
         >>> from stability import PlatoonModel, Arrangement, LinearRing
         >>> K = LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1)).coupling_matrix(0.0, np.pi)
-        >>> complex(K[0, 0])
-        (-2+0j)
+        >>> np.round(complex(K[0, 0]), 12)
+        np.complex128(-2+0j)
         """
         if not self.common_point:
             raise ValueError("the coupling matrix needs all terms linearized at one point")
@@ -309,20 +346,16 @@ class LinearRing:
             raise ValueError("symbolic mode matrices are available for delays on whole headways")
         method = DelayMethod.parse(method)
         th = theta_sym if theta is None else sp.sympify(theta)
-        fh, fdv, fv = self.model.base.symbolic_partials
-        pconn = p_sym if self.model.connection == "twoway" else 0
-        P = sp.zeros(self.n, self.n)
+        partial = self.model.base.symbolic_partials
         lam = lam_sym
-        inverse = {s: key for key, s in self._symbols.items()}
-        for q, expr in enumerate(self.linearized_laws):
-            e = expr.subs({F_h: fh, F_dv: fdv, F_v: fv})
-            for s in e.free_symbols & set(inverse):
-                kind, offset, lag = inverse[s]
-                c = sp.expand(e).coeff(s).subs(p_sym, pconn)
+        P = sp.zeros(self.n, self.n)
+        for q, law in enumerate(self.laws):
+            for kind, offset, lag, _k, pi, factor in _linearize_law(law, False, True).entries:
                 col, shift = (q + offset) % self.n, (q + offset) // self.n
-                factor = c * method.symbolic(lam, lag) * sp.exp(sp.I * th * shift) * (lam if kind == "v" else 1)
-                P[q, col] -= factor
-        P = P * method.symbolic(lam, tau_r) if self.model.reaction_delay else P
+                P[q, col] -= (factor * partial[pi] * method.symbolic(lam, lag)
+                              * sp.exp(sp.I * th * shift) * (lam if kind == "v" else 1))
+        if self.model.reaction_delay:
+            P = P * method.symbolic(lam, tau_r)
         return P + lam**2 * sp.eye(self.n)
 
     def symbolic_characteristic(self, theta: sp.Expr | float | None = None,
@@ -333,6 +366,6 @@ class LinearRing:
         --------
         >>> from stability import PlatoonModel, Arrangement, LinearRing
         >>> LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1)).symbolic_characteristic()
-        V'*a*(1 - exp(I*theta)) + a*lambda + lambda**2
+        -V'*a*exp(I*theta) + V'*a + a*lambda + lambda**2
         """
         return sp.expand(self.symbolic_mode_matrix(theta, method).det(method="berkowitz"))

@@ -65,7 +65,7 @@ class CosineOVF(OptimalVelocity):
     Examples
     --------
     >>> V = CosineOVF()
-    >>> float(V(22.0)), round(float(V.derivative(22.0)), 6)
+    >>> round(float(V(22.0)), 12), round(float(V.derivative(22.0)), 6)
     (10.0, 1.047198)
     """
 
@@ -102,7 +102,7 @@ class TanhOVF(OptimalVelocity):
     --------
     >>> V = TanhOVF()
     >>> round(float(V(25.0)), 3)
-    14.537
+    12.872
     """
 
     V1: float = 6.75

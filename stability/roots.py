@@ -1,0 +1,220 @@
+"""Characteristic roots of each Fourier mode: rightmost roots, refined to machine precision.
+
+* No delay, Pade or Taylor treatment: the mode's characteristic function is a rational
+  function; its roots are the eigenvalues of a companion linearization of the matrix polynomial
+  :meth:`LinearRing.matrix_polynomial` (Pade poles, which may appear there, are removed).
+* Exact delays: the quasi-polynomial's rightmost roots are first approximated by a Chebyshev
+  spectral discretization of the mode's delay system (:func:`stability.spectral.spectral_eigenvalues`)
+  and then refined by Newton's method on ``det P(lambda)`` itself.
+
+The translation root ``lambda = 0`` of mode ``theta = 0`` (a uniform shift of every vehicle) is
+removed, never reported as neutral stability.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .delays import DelayMethod
+from .linear import LinearRing
+from .spectral import spectral_eigenvalues
+
+__all__ = ["ModeRoots", "mode_roots", "rightmost_root", "ring_modes", "residual", "refine_root"]
+
+
+@dataclass(frozen=True)
+class ModeRoots:
+    """Roots of one mode, rightmost first.
+
+    Attributes
+    ----------
+    theta : float
+        Mode angle (per cell).
+    roots : ndarray of complex
+    residuals : ndarray of float
+        Relative residual ``sigma_min(P) / sigma_max(P)`` of each root.
+    """
+
+    theta: float
+    roots: np.ndarray
+    residuals: np.ndarray
+
+    @property
+    def rightmost(self) -> complex:
+        return complex(self.roots[0])
+
+
+def ring_modes(cells: int) -> np.ndarray:
+    """Mode angles ``2 pi k / m`` of a ring of ``m`` cells, one of each conjugate pair.
+
+    Mode ``-theta`` has the complex-conjugate roots of mode ``theta``, so ``k = 0 .. m // 2``
+    covers the spectrum.
+
+    Examples
+    --------
+    >>> ring_modes(4) / np.pi
+    array([0. , 0.5, 1. ])
+    """
+    if not (isinstance(cells, (int, np.integer)) and cells >= 1):
+        raise ValueError(f"number of cells must be an integer >= 1, got {cells!r}")
+    return 2 * np.pi * np.arange(cells // 2 + 1) / cells
+
+
+def residual(ring: LinearRing, lam: complex, theta: float, h: float, a: float,
+             method: DelayMethod | str = "exact") -> float:
+    """Relative residual ``sigma_min(P(lam)) / sigma_max(P(lam))`` (0 at an exact root)."""
+    s = np.linalg.svd(ring.mode_matrix(np.array([lam]), theta, h, a, method)[0], compute_uv=False)
+    return float(s[-1] / s[0])
+
+
+def refine_root(ring: LinearRing, lam0, theta: float, h: float, a: float,
+                method: DelayMethod | str = "exact", iterations: int = 30) -> np.ndarray:
+    """Newton's method on ``det P(lambda)``, batched over starting points ``lam0``.
+
+    The Newton step is ``1 / tr(P^{-1} P')`` (Jacobi's formula); ``P'`` by a central difference
+    of the analytic matrix function, which does not limit the final accuracy.
+    """
+    lam = np.array(lam0, dtype=complex, ndmin=1)
+    pv = ring.partial_values(h, a)
+    active = np.ones(lam.shape, dtype=bool)
+    for _ in range(iterations):
+        if not active.any():
+            break
+        x = lam[active]
+        step_h = 1e-6 * np.maximum(1.0, np.abs(x))
+        P = ring.mode_matrix(x, theta, h, a, method, partials=pv)
+        dP = (ring.mode_matrix(x + step_h, theta, h, a, method, partials=pv)
+              - ring.mode_matrix(x - step_h, theta, h, a, method, partials=pv)) / (2 * step_h)[:, None, None]
+        try:
+            tr = np.trace(np.linalg.solve(P, dP), axis1=-2, axis2=-1)
+        except np.linalg.LinAlgError:
+            break
+        step = np.where(tr != 0, 1.0 / tr, 0.0)
+        step = np.where(np.isfinite(step), step, 0.0)
+        # damp steps that would leave the neighbourhood of the starting value
+        big = np.abs(step) > 1.0
+        step[big] = step[big] / np.abs(step[big])
+        lam[active] = x - step
+        done = np.abs(step) <= 4e-16 * np.maximum(1.0, np.abs(x))
+        idx = np.flatnonzero(active)
+        active[idx[done]] = False
+    return lam
+
+
+def _dedupe(roots: np.ndarray, tol: float = 1e-8) -> np.ndarray:
+    out: list[complex] = []
+    for r in roots[np.argsort(-roots.real)]:
+        if all(abs(r - s) > tol * max(1.0, abs(r)) for s in out):
+            out.append(complex(r))
+    return np.array(out, dtype=complex)
+
+
+def _polynomial_roots(C: np.ndarray) -> np.ndarray:
+    """Eigenvalues of the matrix polynomial ``sum_j C_j lambda^j`` (finite ones)."""
+    d, n = C.shape[0] - 1, C.shape[1]
+    if d == 0:
+        return np.zeros(0, dtype=complex)
+    A = np.zeros((d * n, d * n), dtype=complex)
+    B = np.eye(d * n, dtype=complex)
+    A[: (d - 1) * n, n:] = np.eye((d - 1) * n)
+    A[(d - 1) * n :, :] = -np.concatenate(list(C[:d]), axis=1)
+    B[(d - 1) * n :, (d - 1) * n :] = C[d]
+    ev = scipy.linalg.eigvals(A, B)
+    return ev[np.isfinite(ev)]
+
+
+def _default_nodes(ring: LinearRing, h: float, a: float) -> int:
+    tau = max(ring.lags) + ring.reaction_delay
+    pv = np.abs(ring.partial_values(h, a)).max()
+    return int(np.clip(24 + 6 * tau * (1 + pv), 24, 80))
+
+
+def mode_roots(ring: LinearRing, theta: float, h: float, a: float,
+               method: DelayMethod | str = "exact", count: int | None = None,
+               nodes: int | None = None) -> ModeRoots:
+    """The rightmost characteristic roots of mode ``theta`` at headway ``h`` and sensitivity ``a``.
+
+    Parameters
+    ----------
+    ring : LinearRing
+    theta : float
+        Mode angle per cell.
+    h, a : float
+        Equilibrium headway (m) and sensitivity (1/s).
+    method : DelayMethod or str
+        ``"exact"``, ``"pade:K"`` or ``"taylor"``.
+    count : int, optional
+        Keep this many roots (default ``2 n``, the number without delay).
+    nodes : int, optional
+        Chebyshev nodes of the spectral discretization (exact delays).
+
+    Examples
+    --------
+    >>> from stability import PlatoonModel, Arrangement, LinearRing
+    >>> ring = LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1))
+    >>> r = mode_roots(ring, np.pi, 22.0, 1.0)
+    >>> bool(r.rightmost.real > 0)          # a = 1 < 2 V'(22) = 2.09: unstable
+    True
+    """
+    method = DelayMethod.parse(method)
+    n = ring.n
+    count = 2 * n if count is None else count
+    delayed = len(ring.lags) > 1 or ring.reaction_delay > 0
+    if method.is_exact and delayed:
+        sys = ring.delay_system(theta, h, a)
+        approx = spectral_eigenvalues(sys, nodes or _default_nodes(ring, h, a))
+        cand = approx[: max(4 * count, 16)]
+        roots = refine_root(ring, cand, theta, h, a, method)
+    else:
+        roots = _polynomial_roots(ring.matrix_polynomial(theta, h, a, method))
+        if delayed:
+            roots = refine_root(ring, roots, theta, h, a, method)
+    roots = roots[np.isfinite(roots)]
+    roots = _dedupe(roots)
+    res = np.array([residual(ring, r, theta, h, a, method) for r in roots])
+    keep = res < 1e-7  # drops spurious Pade poles and unconverged spectral values
+    roots, res = roots[keep], res[keep]
+    if theta == 0.0 and roots.size:
+        i = int(np.argmin(np.abs(roots)))
+        if abs(roots[i]) < 1e-7:
+            roots, res = np.delete(roots, i), np.delete(res, i)
+    order = np.argsort(-roots.real, kind="stable")
+    return ModeRoots(float(theta), roots[order][:count], res[order][:count])
+
+
+@dataclass(frozen=True)
+class RightmostRoot:
+    """The rightmost root over a set of modes."""
+
+    root: complex
+    theta: float
+
+    @property
+    def growth_rate(self) -> float:
+        """``Re lambda``, 1/s."""
+        return float(self.root.real)
+
+
+def rightmost_root(ring: LinearRing, h: float, a: float, modes, method: DelayMethod | str = "exact",
+                   nodes: int | None = None) -> RightmostRoot:
+    """The rightmost root over ``modes`` (translation root excluded).
+
+    Examples
+    --------
+    >>> from stability import PlatoonModel, Arrangement, LinearRing
+    >>> ring = LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1))
+    >>> rr = rightmost_root(ring, 22.0, 3.0, ring_modes(60))
+    >>> bool(rr.growth_rate < 0)            # a = 3 > 2 V'(22): stable
+    True
+    """
+    best: RightmostRoot | None = None
+    for th in np.atleast_1d(modes):
+        r = mode_roots(ring, float(th), h, a, method, count=1, nodes=nodes)
+        if r.roots.size and (best is None or r.rightmost.real > best.root.real):
+            best = RightmostRoot(r.rightmost, float(th))
+    if best is None:
+        raise RuntimeError("no characteristic root found")
+    return best
