@@ -10,7 +10,7 @@ expression.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Callable, Mapping
 
 import numpy as np
@@ -83,26 +83,46 @@ class CarFollowingModel:
         return sp.lambdify((h, dv, v, a), self.law, "math")
 
     @cached_property
+    def _reduced(self) -> tuple[sp.Expr, tuple[sp.Symbol, ...], Callable]:
+        """The law in the fewest symbols: with a template, ``V(h)`` and ``V'(h)`` are stand-in
+        symbols filled numerically from the OVF (much cheaper to differentiate and compile)."""
+        if self.template is None or self.ovf is None:
+            return self.law, (), lambda hw: ()
+        Vs, dVs = sp.symbols("_V _dV")
+        expr = self.template.subs(dict(self.parameters)).subs(V_function(h), Vs)
+        ovf = self.ovf
+        return expr, (Vs, dVs), lambda hw: (ovf(hw), ovf.derivative(hw))
+
+    @cached_property
     def _equilibrium(self) -> Callable:
-        sols = sp.solve(sp.Eq(self.law.subs(dv, 0), 0), v)
+        expr, extra, _ = self._reduced
+        sols = sp.solve(sp.Eq(expr.subs(dv, 0), 0), v)
         if len(sols) != 1:
             raise NotImplementedError(
                 f"{self.name}: cannot solve f(h, 0, v) = 0 for a unique v symbolically"
             )
-        return sp.lambdify((h, a), sols[0], "numpy")
+        return sp.lambdify((h, a, *extra), sols[0], "numpy")
 
     def equilibrium_speed(self, headway, sensitivity: float = 1.0):
         """Speed ``v`` with ``f(h, 0, v) = 0``, m/s."""
         hw = np.asarray(headway, dtype=float)
-        return np.broadcast_to(np.asarray(self._equilibrium(hw, sensitivity), float), hw.shape) + 0.0
+        out = self._equilibrium(hw, sensitivity, *self._reduced[2](hw))
+        return np.broadcast_to(np.asarray(out, float), hw.shape) + 0.0
 
     @cached_property
     def _partials(self) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
-        return tuple(sp.diff(self.law, s) for s in (h, dv, v))
+        expr, extra, _ = self._reduced
+        out = []
+        for s in (h, dv, v):
+            d = sp.diff(expr, s)
+            if extra and s == h:  # chain rule through the stand-in: dV/dh = V'(h)
+                d = d + sp.diff(expr, extra[0]) * extra[1]
+            out.append(d)
+        return tuple(out)
 
     @cached_property
     def _partials_numeric(self) -> Callable:
-        return sp.lambdify((h, dv, v, a), list(self._partials), "numpy")
+        return sp.lambdify((h, dv, v, a, *self._reduced[1]), list(self._partials), "numpy")
 
     def partials(self, headway, sensitivity, speed=None, rel_speed=0.0):
         """``(f_h, f_dv, f_v)`` at headway ``h``, relative speed 0 and the equilibrium speed.
@@ -117,7 +137,7 @@ class CarFollowingModel:
         hw, sens = np.broadcast_arrays(np.asarray(headway, float), np.asarray(sensitivity, float))
         if speed is None:
             speed = self.equilibrium_speed(hw, sens)
-        out = self._partials_numeric(hw, rel_speed, speed, sens)
+        out = self._partials_numeric(hw, rel_speed, speed, sens, *self._reduced[2](hw))
         return tuple(np.broadcast_to(np.asarray(x, dtype=float), hw.shape) + 0.0 for x in out)
 
     @cached_property
@@ -133,7 +153,7 @@ class CarFollowingModel:
     @cached_property
     def affine_in_sensitivity(self) -> bool:
         """Whether every partial derivative is affine in ``a`` (enables the fast D-partition)."""
-        return all(sp.simplify(sp.diff(d, a, 2)) == 0 for d in self._partials)
+        return all(sp.diff(d, a, 2) == 0 or sp.simplify(sp.diff(d, a, 2)) == 0 for d in self._partials)
 
     def slope(self, headway):
         """``V'(h)`` of the model's OVF, 1/s (``nan`` for a model without one)."""
@@ -142,6 +162,7 @@ class CarFollowingModel:
         return self.ovf.derivative(headway)
 
 
+@lru_cache(maxsize=64)
 def ovm(V: OptimalVelocity | None = None) -> CarFollowingModel:
     """Bando's optimal velocity model ``x'' = a [V(h) - v]`` (paper eq. ``ch3_OVM1``).
 

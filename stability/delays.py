@@ -14,7 +14,6 @@ import re
 from dataclasses import dataclass
 from functools import lru_cache
 
-import control
 import numpy as np
 import sympy as sp
 
@@ -23,6 +22,8 @@ __all__ = ["DelayMethod"]
 
 @lru_cache(maxsize=256)
 def _pade(tau: float, order: int) -> tuple[np.ndarray, np.ndarray]:
+    import control  # deferred: importing python-control costs about a second
+
     num, den = control.pade(tau, order)
     return np.asarray(num, dtype=float), np.asarray(den, dtype=float)
 

@@ -222,8 +222,10 @@ class LinearRing:
         hs = term_headways(self.model, self.laws, eq.headways, eq.speed)
         return np.array([base.partials(hs[q][k], float(a), speed=eq.speed) for q, k in self._term_points])
 
-    def coupling_matrix(self, lam, theta: float, method: DelayMethod | str = "exact") -> np.ndarray:
-        """The coupling matrix ``K(lambda, theta)`` (common-point case), batched over ``lam``.
+    def coupling_matrix(self, lam, theta, method: DelayMethod | str = "exact") -> np.ndarray:
+        """The coupling matrix ``K(lambda, theta)`` (common-point case).
+
+        ``lam`` and ``theta`` broadcast together; the result has their shape plus ``(n, n)``.
 
         Examples
         --------
@@ -235,22 +237,25 @@ class LinearRing:
         if not self.common_point:
             raise ValueError("the coupling matrix needs all terms linearized at one point")
         method = DelayMethod.parse(method)
-        lam = np.asarray(lam, dtype=complex)
-        x = self._kind == 0
+        lam, theta = np.broadcast_arrays(np.asarray(lam, dtype=complex), np.asarray(theta, dtype=float))
         K = np.zeros(lam.shape + (self.n, self.n), dtype=complex)
-        phase = np.exp(1j * theta * self._shift[x])
-        for lag in self.lags:
-            sel = self._lag[x] == lag
-            if not np.any(sel):
-                continue
-            M = np.zeros((self.n, self.n), dtype=complex)
-            np.add.at(M, (self._row[x][sel], self._col[x][sel]), self._factor[x][sel] * phase[sel])
-            K = K + method.factor(lam, lag)[..., None, None] * M
+        delay = {lag: method.factor(lam, lag) for lag in self.lags}
+        for e in np.flatnonzero(self._kind == 0):
+            w = self._factor[e] * delay[self._lag[e]]
+            if self._shift[e]:
+                w = w * np.exp(1j * self._shift[e] * theta)
+            K[..., self._row[e], self._col[e]] += w
         return K
 
     def mode_matrix(self, lam, theta: float, h: float, a: float,
-                    method: DelayMethod | str = "exact", partials: np.ndarray | None = None) -> np.ndarray:
-        """``P(lambda, theta)`` at headway ``h`` and sensitivity ``a``, batched over ``lam``."""
+                    method: DelayMethod | str = "exact", partials: np.ndarray | None = None,
+                    absolute: bool = False) -> np.ndarray:
+        """``P(lambda, theta)`` at headway ``h`` and sensitivity ``a``, batched over ``lam``.
+
+        With ``absolute=True``, the sum of the absolute values of its terms instead: the scale
+        against which a residual ``sigma_min(P)`` is judged (normwise backward error).
+        """
+        mag = np.abs if absolute else (lambda x: x)
         method = DelayMethod.parse(method)
         lam = np.asarray(lam, dtype=complex)
         pv = self.partial_values(h, a) if partials is None else partials
@@ -265,8 +270,10 @@ class LinearRing:
                 M = np.zeros((self.n, self.n), dtype=complex)
                 np.add.at(M, (self._row[sel], self._col[sel]), coeff[sel] * phase[sel])
                 w = method.factor(lam, lag) * (lam if kind else 1.0)
-                P = P - w[..., None, None] * M
-        P = method.factor(lam, self.reaction_delay)[..., None, None] * P
+                P = P - mag(w)[..., None, None] * mag(M)
+        P = mag(method.factor(lam, self.reaction_delay))[..., None, None] * P
+        if absolute:
+            return (np.abs(lam) ** 2)[..., None, None] * np.eye(self.n) - P
         return P + (lam**2)[..., None, None] * np.eye(self.n)
 
     def characteristic(self, lam, theta: float, h: float, a: float,

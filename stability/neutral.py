@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .delays import DelayMethod
+from ._kernels import branch_signs, phase_sum
 from .linear import LinearRing
 
 __all__ = ["Crossing", "StableSet", "NeutralSolver"]
@@ -130,6 +131,8 @@ class NeutralSolver:
         self._fast = ring.common_point
         self._real_mode = np.isclose(self.modes, 0.0) | np.isclose(self.modes, np.pi)
         self._tau = max(ring.lags) + ring.reaction_delay
+        nonzero = self.modes[self.modes > 1e-12]
+        self._omega_min = 1e-4 * (nonzero.min() / np.pi if nonzero.size else 1.0)
 
     # -- bounds and grids ---------------------------------------------------------------------
     def _radius(self, c0: np.ndarray, c1: np.ndarray) -> float:
@@ -149,13 +152,24 @@ class NeutralSolver:
         return 1.05 * (A + np.sqrt(A * A + 4 * B)) / 2 + 0.05
 
     def _omega_grid(self, R: float, real: bool) -> np.ndarray:
-        step = self.omega_step or min(R / 400, 0.05 / self._tau if self._tau > 0 else np.inf)
-        m = int(np.ceil(R / step))
-        pos = (np.arange(m) + 0.5) * (R / m)  # never omega = 0 (translation root)
+        """Frequencies in ``(0, R]`` (and their negatives for a complex mode).
+
+        Geometric (3 % spacing) from ``1e-4 R theta_min / pi``, since crossing frequencies scale
+        with ``V'`` and with the smallest mode angle ``theta_min``, merged with a uniform grid fine enough for the delay
+        factors (``omega_step``); ``omega = 0`` (the translation root) is never a grid point.
+        """
+        step = self.omega_step or min(R / 200, 0.05 / self._tau if self._tau > 0 else np.inf)
+        geo = np.geomspace(self._omega_min * R, R, int(np.ceil(-np.log(self._omega_min) / np.log(1.03))) + 1)
+        pos = np.union1d(geo, np.arange(1, int(np.ceil(R / step)) + 1) * (R / np.ceil(R / step)))
         return pos if real else np.concatenate((-pos[::-1], pos))
 
     def _affine(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Partials at a = 0 and their slopes in a, shape ``(H, points, 3)``."""
+        if self._fast:
+            base = self.ring.model.base
+            c0 = np.stack(base.partials(h, 0.0), axis=-1)[:, None, :]
+            c1 = np.stack(base.partials(h, 1.0), axis=-1)[:, None, :] - c0
+            return c0, c1
         c0 = np.array([self.ring.partial_values(x, 0.0) for x in h])
         c1 = np.array([self.ring.partial_values(x, 1.0) for x in h]) - c0
         return c0, c1
@@ -164,13 +178,16 @@ class NeutralSolver:
     def _kappa(self, theta: float, lam: np.ndarray) -> np.ndarray:
         return np.linalg.eigvals(self.ring.coupling_matrix(lam, theta, self.method))
 
-    def _factors(self, lam, kappa, c0, c1):
-        """Fast path: ``F_j = Num_j - a Den_j``; shapes ``(H, G, n)``."""
-        Dr = self.method.factor(lam, self.ring.reaction_delay)[None, :, None]
-        L = lam[None, :, None]
-        c0 = c0[:, 0, :][:, None, None, :]
-        c1 = c1[:, 0, :][:, None, None, :]
-        k = kappa[None]
+    def _factors(self, lam, kappa, c0, c1, pointwise: bool = False):
+        """Fast path: ``F_j = num_j - a den_j``; shapes ``(H, G, n)``, or ``(G, n)`` pointwise
+        (``c0``, ``c1`` given per point)."""
+        Dr = self.method.factor(lam, self.ring.reaction_delay)
+        if pointwise:
+            Dr, L, k = Dr[:, None], lam[:, None], kappa
+            c0, c1 = c0[:, 0, None, :], c1[:, 0, None, :]
+        else:
+            Dr, L, k = Dr[None, :, None], lam[None, :, None], kappa[None]
+            c0, c1 = c0[:, 0, :][:, None, None, :], c1[:, 0, :][:, None, None, :]
         num = L**2 - Dr * (c0[..., 2] * L + (c0[..., 0] + c0[..., 1] * L) * k)
         den = Dr * (c1[..., 2] * L + (c1[..., 0] + c1[..., 1] * L) * k)
         return num, den
@@ -193,61 +210,84 @@ class NeutralSolver:
         progress : callable, optional
             Called as ``progress(done, total)`` after each mode.
         """
-        h = np.atleast_1d(np.asarray(h_values, dtype=float))
-        c0, c1 = self._affine(h)
+        h_all = np.atleast_1d(np.asarray(h_values, dtype=float))
+        c0, c1 = self._affine(h_all)
+        # headways with the same linearization (e.g. h and h_s + h_f - h under the cosine OVF)
+        # share one computation
+        key = np.round(np.concatenate((c0, c1), axis=-1).reshape(h_all.size, -1), 12)
+        _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        h, c0, c1 = h_all[first], c0[first], c1[first]
         R = self._radius(c0, c1)
         H = h.size
         crossings: list[list[Crossing]] = [[] for _ in range(H)]
         anchor = np.zeros(H, dtype=int)
+        pending = []
         for mi, theta in enumerate(self.modes):
             real = bool(self._real_mode[mi])
             omega = self._omega_grid(R, real)
             lam = 1j * omega
             if self._fast:
                 kappa = self._kappa(theta, lam)
-                num, den = self._factors(lam, kappa, c0, c1)
+                Dr = self.method.factor(lam, self.ring.reaction_delay)
+                signs = branch_signs(lam, Dr, kappa, c0[:, 0, :], c1[:, 0, :])
+                hi, g = np.nonzero(signs[:, :-1] != signs[:, 1:])
+                num, den = self._factors(lam[np.r_[g, g + 1]], kappa[np.r_[g, g + 1]],
+                                         c0[np.r_[hi, hi]], c1[np.r_[hi, hi]], pointwise=True)
+                m = hi.size
+                cands = self._candidates(omega, hi, g, (num[:m], den[:m]), (num[m:], den[m:]))
             else:
                 P0, P1 = self._branches_generic(theta, lam, h, c0, c1)
                 with np.errstate(divide="ignore", invalid="ignore"):
-                    num = np.linalg.eigvals(-np.linalg.solve(P1, P0))
-                den = np.ones_like(num)
-            cands = self._candidates(omega, num, den)
-            found = self._refine(theta, real, c0, c1, cands)
-            weight = 2 if real else 1
-            for hi, om, a, d in found:
-                crossings[hi].append(Crossing(a, float(theta), om, weight * d))
-            anchor += self._count(theta, real, R, omega, h, c0, c1)
+                    ab = np.linalg.eigvals(-np.linalg.solve(P1, P0))
+                im = np.where(np.isfinite(ab.imag), ab.imag, 1.0)
+                s = np.prod(np.sign(im), axis=-1)
+                hi, g = np.nonzero((s[:, :-1] * s[:, 1:]) < 0)
+                one = np.ones_like(ab[hi, g])
+                cands = self._candidates(omega, hi, g, (ab[hi, g], one), (ab[hi, g + 1], one))
+            pending.append((cands[0], np.full(cands[0].size, mi), cands[1], cands[2],
+                            np.full(cands[0].size, omega[1] - omega[0])))
+            anchor += self._count(theta, real, R, h, c0, c1)
             if progress is not None:
                 progress(mi + 1, len(self.modes))
-        return [self._intervals(h[i], crossings[i], int(anchor[i])) for i in range(H)]
+        for hi, mi, om, a, d in self._refine(c0, c1, *map(np.concatenate, zip(*pending))):
+            weight = 2 if self._real_mode[mi] else 1
+            crossings[hi].append(Crossing(a, float(self.modes[mi]), om, weight * d))
+        sets = [self._intervals(h[i], crossings[i], int(anchor[i])) for i in range(H)]
+        return [StableSet(float(x), sets[i].intervals, sets[i].crossings, sets[i].unstable_at_a_max)
+                for x, i in zip(h_all, np.ravel(inverse))]
 
-    def _candidates(self, omega, num, den):
-        """Grid intervals where some branch ``a_j = num_j / den_j`` becomes real and positive.
+    def _candidates(self, omega, hi, g, left, right):
+        """Refine grid intervals where some branch ``a_j = num_j / den_j`` becomes real.
 
-        Returns (headway index, omega0, a0): ``num`` and ``den`` of the branch nearest to the
-        real axis are interpolated linearly across the interval (both are smooth in ``omega``,
-        unlike their ratio) and ``Im(num conj(den)) = 0``, a quadratic in the interpolation
-        parameter, is solved exactly.
+        ``left`` and ``right`` are ``(num, den)`` of every branch at both ends of each flagged
+        interval ``[omega[g], omega[g+1]]`` (headway ``hi``). Returns (headway index, omega0, a0):
+        ``num`` and ``den`` of the branch nearest to the real axis are interpolated linearly
+        across the interval (both are smooth in ``omega``, unlike their ratio) and
+        ``Im(num conj(den)) = 0``, a quadratic in the interpolation parameter, is solved exactly.
         """
-        with np.errstate(all="ignore"):
-            a_branch = num / den
-        im = a_branch.imag
-        s = np.prod(np.sign(np.where(np.isfinite(im), im, 1.0)), axis=-1)
-        hi, g = np.nonzero((s[:, :-1] * s[:, 1:]) < 0)
-        empty = (np.zeros(0, dtype=int), np.zeros(0), np.zeros(0))
+        # the interval around omega = 0 only holds the trivial root lambda = 0 at a = 0
+        off = omega[g] * omega[g + 1] > 0
+        hi, g = hi[off], g[off]
+        left, right = (left[0][off], left[1][off]), (right[0][off], right[1][off])
         if hi.size == 0:
-            return empty
-        idx = np.arange(hi.size)
-        ab0 = a_branch[hi, g]
-        with np.errstate(invalid="ignore"):
-            near = np.where(np.isfinite(ab0), np.abs(np.sin(np.angle(ab0))), np.inf)
-        j0 = np.argmin(near, axis=-1)
-        n0, d0 = num[hi, g, j0], den[hi, g, j0]
-        # the same branch at the next grid point: the nearest value of num/den
-        ab1 = a_branch[hi, g + 1]
-        dist = np.abs(ab1 - ab0[idx, j0][:, None])
-        j1 = np.argmin(np.where(np.isfinite(dist), dist, np.inf), axis=-1)
-        n1, d1 = num[hi, g + 1, j1], den[hi, g + 1, j1]
+            return np.zeros(0, dtype=int), np.zeros(0), np.zeros(0)
+        with np.errstate(all="ignore"):
+            ab0, ab1 = left[0] / left[1], right[0] / right[1]
+        # match each branch to its nearest value at the next grid point; every matched branch
+        # whose imaginary part changes sign gives a candidate
+        dist = np.abs(ab1[:, None, :] - ab0[:, :, None])
+        j1 = np.argmin(np.where(np.isfinite(dist), dist, np.inf), axis=-1)  # (C, n)
+        c_idx = np.arange(hi.size)[:, None]
+        flip = np.sign(ab0.imag) * np.sign(ab1[c_idx, j1].imag) < 0
+        none = ~flip.any(axis=1)
+        if none.any():  # matching confused: fall back to the branch nearest the real axis
+            with np.errstate(invalid="ignore"):
+                near = np.where(np.isfinite(ab0), np.abs(np.sin(np.angle(ab0))), np.inf)
+            flip[none, np.argmin(near[none], axis=-1)] = True
+        ci, j0 = np.nonzero(flip)
+        hi, g = hi[ci], g[ci]
+        n0, d0 = left[0][ci, j0], left[1][ci, j0]
+        n1, d1 = right[0][ci, j1[ci, j0]], right[1][ci, j1[ci, j0]]
         # Im((n0 + t dn) conj(d0 + t dd)) = c0 + c1 t + c2 t^2
         dn, dd = n1 - n0, d1 - d0
         c0_ = (n0 * d0.conj()).imag
@@ -268,7 +308,7 @@ class NeutralSolver:
         return hi[keep], om[keep], aa[keep]
 
     def _det(self, theta, lam, a, hi, c0, c1):
-        """``det P(lam; a)`` for candidates (arrays over candidates)."""
+        """``det P(lam; a)`` for candidates (arrays over candidates; ``theta`` too)."""
         pv = c0[hi] + a[:, None, None] * c1[hi]
         if self._fast:
             K = self.ring.coupling_matrix(lam, theta, self.method)
@@ -277,73 +317,88 @@ class NeutralSolver:
             L = lam[:, None, None]
             P = L**2 * np.eye(self.ring.n) - Dr[:, None, None] * (fv * L * np.eye(self.ring.n) + (fh + fdv * L) * K)
             return np.linalg.det(P)
+        theta = np.broadcast_to(theta, lam.shape)
         out = np.empty(lam.shape, dtype=complex)
         for k in range(lam.size):
-            out[k] = np.linalg.det(self.ring.mode_matrix(lam[k:k + 1], theta, 0.0, 0.0, self.method,
+            out[k] = np.linalg.det(self.ring.mode_matrix(lam[k:k + 1], theta[k], 0.0, 0.0, self.method,
                                                          partials=pv[k])[0])
         return out
 
-    def _refine(self, theta, real, c0, c1, cands):
-        hi, om, aa = cands
-        if hi.size == 0:
-            return []
-        ok = np.ones(hi.size, dtype=bool)
-        for _ in range(12):
-            g = self._det(theta, 1j * om, aa, hi, c0, c1)
-            dw = 1e-7 * (1 + np.abs(om))
-            da = 1e-7 * (1 + np.abs(aa))
-            gw = (self._det(theta, 1j * (om + dw), aa, hi, c0, c1) - self._det(theta, 1j * (om - dw), aa, hi, c0, c1)) / (2 * dw)
-            ga = (self._det(theta, 1j * om, aa + da, hi, c0, c1) - self._det(theta, 1j * om, aa - da, hi, c0, c1)) / (2 * da)
-            J = np.stack([np.stack([gw.real, ga.real], -1), np.stack([gw.imag, ga.imag], -1)], -2)
-            rhs = -np.stack([g.real, g.imag], -1)
-            with np.errstate(all="ignore"):
-                det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
-                step_w = (rhs[:, 0] * J[:, 1, 1] - J[:, 0, 1] * rhs[:, 1]) / det
-                step_a = (J[:, 0, 0] * rhs[:, 1] - J[:, 1, 0] * rhs[:, 0]) / det
-            bad = ~np.isfinite(step_w) | ~np.isfinite(step_a)
-            ok &= ~bad
-            step_w, step_a = np.where(bad, 0, step_w), np.where(bad, 0, step_a)
-            om, aa = om + step_w, aa + step_a
-            if np.all(np.abs(step_w) + np.abs(step_a) < 1e-13 * (1 + np.abs(om) + np.abs(aa))):
-                break
-        # converged, in range, and a genuine crossing (residual relative to the matrix scale)
-        g = self._det(theta, 1j * om, aa, hi, c0, c1)
-        scale = (1 + np.abs(om)) ** (2 * self.ring.n)
-        ok &= np.isfinite(om) & (aa > 0) & (aa <= self.a_max) & (np.abs(g) < 1e-8 * scale)
-        if real:
-            ok &= om > 1e-9
+    def _newton_terms(self, theta, om, aa, hi, c0, c1):
+        """``g = det P(i omega; a)`` and its partial derivatives (central differences)."""
         dw = 1e-7 * (1 + np.abs(om))
         da = 1e-7 * (1 + np.abs(aa))
-        gw = (self._det(theta, 1j * (om + dw), aa, hi, c0, c1) - self._det(theta, 1j * (om - dw), aa, hi, c0, c1)) / (2 * dw)
-        ga = (self._det(theta, 1j * om, aa + da, hi, c0, c1) - self._det(theta, 1j * om, aa - da, hi, c0, c1)) / (2 * da)
-        with np.errstate(all="ignore"):
-            direction = np.sign((ga / gw).imag)  # Re(dlambda/da) = Re(-i g_a / g_omega)
-        ok &= direction != 0
-        out: list[tuple[int, float, float, int]] = []
-        seen: dict[int, list[tuple[float, float]]] = {}
-        for k in np.flatnonzero(ok):
-            key = int(hi[k])
-            prev = seen.setdefault(key, [])
-            if any(abs(om[k] - w) < 1e-7 * (1 + abs(w)) and abs(aa[k] - x) < 1e-7 * (1 + x) for w, x in prev):
-                continue
-            prev.append((om[k], aa[k]))
-            out.append((key, float(om[k]), float(aa[k]), int(direction[k])))
-        return out
+        w5 = np.concatenate((om, om + dw, om - dw, om, om))
+        a5 = np.concatenate((aa, aa, aa, aa + da, aa - da))
+        g = self._det(np.tile(theta, 5), 1j * w5, a5, np.tile(hi, 5), c0, c1).reshape(5, -1)
+        return g[0], (g[1] - g[2]) / (2 * dw), (g[3] - g[4]) / (2 * da)
 
-    def _count(self, theta, real, R, omega, h, c0, c1) -> np.ndarray:
+    def _refine(self, c0, c1, hi, mi, om0, aa0, grid_step):
+        """Newton in ``(omega, a)`` on ``det P(i omega; a) = 0`` for candidates of every mode.
+
+        Returns (h index, mode index, omega, a, direction) of each crossing.
+        """
+        if hi.size == 0:
+            return []
+        theta, real = self.modes[mi], self._real_mode[mi]
+        om, aa = om0.copy(), aa0.copy()
+        ok = np.ones(hi.size, dtype=bool)
+        active = np.ones(hi.size, dtype=bool)
+        for _ in range(15):
+            idx = np.flatnonzero(active)
+            if idx.size == 0:
+                break
+            g, gw, ga = self._newton_terms(theta[idx], om[idx], aa[idx], hi[idx], c0, c1)
+            with np.errstate(all="ignore"):
+                det = gw.real * ga.imag - ga.real * gw.imag
+                step_w = (-g.real * ga.imag + ga.real * g.imag) / det
+                step_a = (-gw.real * g.imag + gw.imag * g.real) / det
+            bad = ~(np.isfinite(step_w) & np.isfinite(step_a))
+            ok[idx[bad]] = False
+            active[idx[bad]] = False
+            good = idx[~bad]
+            om[good] += step_w[~bad]
+            aa[good] += step_a[~bad]
+            done = np.abs(step_w[~bad]) + np.abs(step_a[~bad]) < 1e-13 * (1 + np.abs(om[good]) + np.abs(aa[good]))
+            active[good[done]] = False
+        ok &= ~active  # converged
+        # stayed in its bracket, in range, and off the trivial root lambda = 0 at a = 0
+        ok &= (np.abs(om - om0) < 4 * grid_step) & (aa > 1e-9 * self.a_max) & (aa <= self.a_max)
+        ok &= ~real | (om > 1e-9)
+        if not ok.any():
+            return []
+        hi, mi, om, aa = hi[ok], mi[ok], om[ok], aa[ok]
+        _, gw, ga = self._newton_terms(self.modes[mi], om, aa, hi, c0, c1)
+        with np.errstate(all="ignore"):
+            direction = np.sign((ga / gw).imag).astype(int)  # Re(dlambda/da) = Re(-i g_a / g_omega)
+        # a crossing found from two neighbouring brackets is kept once
+        order = np.lexsort((aa, om, mi, hi))
+        hi, mi, om, aa, direction = hi[order], mi[order], om[order], aa[order], direction[order]
+        dup = np.zeros(hi.size, dtype=bool)
+        dup[1:] = (hi[1:] == hi[:-1]) & (mi[1:] == mi[:-1]) \
+            & (np.abs(om[1:] - om[:-1]) < 1e-7 * (1 + np.abs(om[1:]))) \
+            & (np.abs(aa[1:] - aa[:-1]) < 1e-7 * (1 + aa[1:]))
+        keep = ~dup & (direction != 0)
+        return list(zip(hi[keep].tolist(), mi[keep].tolist(), om[keep].tolist(), aa[keep].tolist(),
+                        direction[keep].tolist()))
+
+    def _count(self, theta, real, R, h, c0, c1) -> np.ndarray:
         """Roots with ``Re lambda > 0`` at ``a_max`` per headway, by the argument principle.
 
         The path runs up the imaginary axis and back along the arc ``|lambda| = R`` in the right
         half-plane: a clockwise loop, so the count is minus its winding number. For a real mode
         only the upper half is walked; by conjugate symmetry the lower half adds as much.
         """
-        phi = np.linspace(np.pi / 2, 0.0 if real else -np.pi / 2, 257)
-        path = np.concatenate((1j * omega, R * np.exp(1j * phi)))
+        # a coarse path suffices: fast-turning segments are subdivided by _phase_change
+        axis = np.union1d(np.linspace(0, R, 97)[1:], np.geomspace(1e-7 * R, R / 96, 12))
+        axis = axis if real else np.concatenate((-axis[::-1], axis))
+        phi = np.linspace(np.pi / 2, 0.0 if real else -np.pi / 2, 65)
+        path = np.concatenate((1j * axis, R * np.exp(1j * phi)))
         if not real:
             path = np.append(path, path[0])
         total = self._phase_change(theta, path, h, c0, c1)
-        if real:  # the path starts just above 0, where the function is real: add that bit
-            start = self._phase(theta, path[:1], h, c0, c1)[:, 0]
+        if real:  # the path starts a hair above 0, where the function is real: add that bit
+            start = self._phase(theta, path[:2], h, c0, c1)[:, 0]
             total = total + (start - np.pi * np.round(start / np.pi))
         winding = (2 if real else 1) * total / (2 * np.pi)
         count = np.rint(-winding).astype(int)
@@ -351,35 +406,58 @@ class NeutralSolver:
             raise RuntimeError(f"argument-principle count did not resolve at theta={theta:g}")
         return count
 
-    def _phase_change(self, theta, path, h, c0, c1, depth: int = 0) -> np.ndarray:
-        """Continuous change of ``arg det P`` along ``path``, subdividing fast-turning segments."""
-        phase = self._phase(theta, path, h, c0, c1)
-        steps = _wrap(np.diff(phase, axis=-1))
-        bad = np.abs(steps) > np.pi / 4
-        if np.any(bad):
-            if depth >= 5:
-                raise RuntimeError(f"phase of the characteristic function unresolved at theta={theta:g}")
-            for i in np.flatnonzero(bad.any(axis=-1)):
-                seg = np.flatnonzero(bad[i])
-                for k in seg:
-                    sub = np.linspace(path[k], path[k + 1], 17)
-                    steps[i, k] = self._phase_change(theta, sub, h[i:i + 1], c0[i:i + 1], c1[i:i + 1],
-                                                     depth + 1)[0]
-        return steps.sum(axis=-1)
+    def _phase_change(self, theta, path, h, c0, c1) -> np.ndarray:
+        """Continuous change of ``arg det P`` along ``path`` for every headway.
+
+        Segments over which the phase turns by more than ``pi/4`` (a root close to the path)
+        are subdivided, recursively, until every step is resolved.
+        """
+        steps = _wrap(np.diff(self._phase(theta, path, h, c0, c1), axis=-1))
+        total = steps.sum(axis=-1)
+        hi, k = np.nonzero(np.abs(steps) > np.pi / 4)
+        z0, z1 = path[k], path[k + 1]
+        np.subtract.at(total, hi, steps[hi, k])
+        for _ in range(8):
+            if hi.size == 0:
+                return total
+            t = np.linspace(0.0, 1.0, 17)
+            pts = z0[:, None] + t[None, :] * (z1 - z0)[:, None]
+            ph = self._phase_points(theta, pts.ravel(), np.repeat(hi, t.size), c0, c1).reshape(pts.shape)
+            sub = _wrap(np.diff(ph, axis=-1))
+            bad = np.abs(sub) > np.pi / 4
+            np.add.at(total, hi, np.where(bad, 0.0, sub).sum(axis=-1))
+            r, c = np.nonzero(bad)
+            hi, z0, z1 = hi[r], pts[r, c], pts[r, c + 1]
+        raise RuntimeError(f"phase of the characteristic function unresolved at theta={theta:g}")
 
     def _phase(self, theta, path, h, c0, c1) -> np.ndarray:
-        """``arg det P`` at ``a_max`` along ``path`` for every headway, shape ``(H, len(path))``."""
+        """``arg det P`` at ``a_max`` along ``path`` for every headway, shape ``(H, len(path))``.
+
+        At ``theta = 0`` the translation root is deflated: the phase is that of ``det P / lambda``.
+        """
         a = self.a_max
         if self._fast:
             kappa = self._kappa(theta, path)
-            num, den = self._factors(path, kappa, c0, c1)
+            Dr = self.method.factor(path, self.ring.reaction_delay)
+            phase = phase_sum(path, Dr, kappa, c0[:, 0, :], c1[:, 0, :], a)
+        else:
+            phase = np.empty((len(h), path.size))
+            for i, x in enumerate(h):
+                P = self.ring.mode_matrix(path, theta, x, a, self.method, partials=c0[i] + a * c1[i])
+                phase[i] = np.angle(np.linalg.det(P))
+        return phase if theta != 0.0 else phase - np.angle(path)[None, :]
+
+    def _phase_points(self, theta, lam, hi, c0, c1) -> np.ndarray:
+        """``arg det P`` (deflated at ``theta = 0``) at points ``lam`` for headways ``hi``."""
+        a = self.a_max
+        if self._fast:
+            num, den = self._factors(lam, self._kappa(theta, lam), c0[hi], c1[hi], pointwise=True)
             phase = np.angle(num - a * den).sum(axis=-1)
-            return phase if theta != 0.0 else phase - np.angle(path)[None, :]  # deflate lambda = 0
-        out = np.empty((len(h), path.size))
-        for i, x in enumerate(h):
-            P = self.ring.mode_matrix(path, theta, x, a, self.method, partials=c0[i] + a * c1[i])
-            out[i] = np.angle(np.linalg.det(P))
-        return out if theta != 0.0 else out - np.angle(path)[None, :]
+        else:
+            phase = np.array([np.angle(np.linalg.det(self.ring.mode_matrix(
+                lam[k:k + 1], theta, 0.0, a, self.method, partials=c0[i] + a * c1[i])[0]))
+                for k, i in enumerate(hi)])
+        return phase if theta != 0.0 else phase - np.angle(lam)
 
     def _intervals(self, h: float, crossings: list[Crossing], anchor: int) -> StableSet:
         crossings = sorted(crossings, key=lambda c: c.a)

@@ -35,7 +35,7 @@ class ModeRoots:
         Mode angle (per cell).
     roots : ndarray of complex
     residuals : ndarray of float
-        Relative residual ``sigma_min(P) / sigma_max(P)`` of each root.
+        Backward error of each root (:func:`residual`).
     """
 
     theta: float
@@ -65,9 +65,11 @@ def ring_modes(cells: int) -> np.ndarray:
 
 def residual(ring: LinearRing, lam: complex, theta: float, h: float, a: float,
              method: DelayMethod | str = "exact") -> float:
-    """Relative residual ``sigma_min(P(lam)) / sigma_max(P(lam))`` (0 at an exact root)."""
-    s = np.linalg.svd(ring.mode_matrix(np.array([lam]), theta, h, a, method)[0], compute_uv=False)
-    return float(s[-1] / s[0])
+    """Backward error ``sigma_min(P(lam)) / ||sum of |terms of P(lam)| ||_2`` (0 at an exact root)."""
+    x = np.array([lam])
+    s = np.linalg.svd(ring.mode_matrix(x, theta, h, a, method)[0], compute_uv=False)
+    scale = np.linalg.norm(ring.mode_matrix(x, theta, h, a, method, absolute=True)[0], 2)
+    return float(s[-1] / scale)
 
 
 def refine_root(ring: LinearRing, lam0, theta: float, h: float, a: float,
@@ -155,7 +157,7 @@ def mode_roots(ring: LinearRing, theta: float, h: float, a: float,
     --------
     >>> from stability import PlatoonModel, Arrangement, LinearRing
     >>> ring = LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1))
-    >>> r = mode_roots(ring, np.pi, 22.0, 1.0)
+    >>> r = mode_roots(ring, 2 * np.pi / 120, 22.0, 1.0)   # longest wave of a 120-car ring
     >>> bool(r.rightmost.real > 0)          # a = 1 < 2 V'(22) = 2.09: unstable
     True
     """
