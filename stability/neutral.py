@@ -33,6 +33,7 @@ import numpy as np
 from .delays import DelayMethod
 from ._kernels import branch_signs, phase_sum
 from .linear import LinearRing
+from .roots import matrix_polynomial_roots
 
 __all__ = ["Crossing", "StableSet", "NeutralSolver"]
 
@@ -121,9 +122,6 @@ class NeutralSolver:
             raise ValueError("modes must lie in [0, pi] (one of each conjugate pair)")
         self.a_max = float(a_max)
         self.method = DelayMethod.parse(method)
-        if self.method.kind == "taylor":
-            raise NotImplementedError("neutral curves with the Taylor treatment: use stability_map, "
-                                      "which handles it through polynomial roots")
         base = ring.model.base
         if not base.affine_in_sensitivity:
             raise NotImplementedError(f"{base.name}: partial derivatives are not affine in a")
@@ -149,7 +147,17 @@ class NeutralSolver:
         np.add.at(A, r._row[r._kind == 1], mag[r._kind == 1])
         np.add.at(B, r._row[r._kind == 0], mag[r._kind == 0])
         A, B = A.max(), B.max()
-        return 1.05 * (A + np.sqrt(A * A + 4 * B)) / 2 + 0.05
+        if self.method.kind != "taylor":
+            return 1.05 * (A + np.sqrt(A * A + 4 * B)) / 2 + 0.05
+        # first-order Taylor factors grow like 1 + |lambda| tau: find where |lambda|^2 wins
+        tau_c, tau_r = max(self.ring.lags), self.ring.reaction_delay
+        w = np.geomspace(1e-3, 1e6, 2000)
+        ok = w**2 > (1 + w * tau_r) * (A * w + B) * (1 + w * tau_c)
+        if not ok[-1]:
+            raise ValueError("with the first-order Taylor treatment the characteristic roots escape "
+                             "to infinity for a <= a_max; use --delay-method exact or pade:K")
+        last_bad = np.flatnonzero(~ok)
+        return 1.05 * (w[last_bad[-1] + 1] if last_bad.size else w[0]) + 0.05
 
     def _omega_grid(self, R: float, real: bool) -> np.ndarray:
         """Frequencies in ``(0, R]`` (and their negatives for a complex mode).
@@ -246,7 +254,10 @@ class NeutralSolver:
                 cands = self._candidates(omega, hi, g, (ab[hi, g], one), (ab[hi, g + 1], one))
             pending.append((cands[0], np.full(cands[0].size, mi), cands[1], cands[2],
                             np.full(cands[0].size, omega[1] - omega[0])))
-            anchor += self._count(theta, real, R, h, c0, c1)
+            if self.method.kind == "taylor":
+                anchor += self._count_polynomial(theta, h, c0, c1)
+            else:
+                anchor += self._count(theta, real, R, h, c0, c1)
             if progress is not None:
                 progress(mi + 1, len(self.modes))
         for hi, mi, om, a, d in self._refine(c0, c1, *map(np.concatenate, zip(*pending))):
@@ -406,6 +417,18 @@ class NeutralSolver:
             raise RuntimeError(f"argument-principle count did not resolve at theta={theta:g}")
         return count
 
+    def _count_polynomial(self, theta, h, c0, c1) -> np.ndarray:
+        """Roots with ``Re lambda > 0`` at ``a_max`` from the eigenvalues of the matrix polynomial
+        (first-order Taylor treatment, where the half-disk bound does not hold)."""
+        out = np.zeros(len(h), dtype=int)
+        for i, x in enumerate(h):
+            C = self.ring.matrix_polynomial(theta, x, self.a_max, self.method)
+            r = matrix_polynomial_roots(C)
+            if theta == 0.0:
+                r = np.delete(r, np.argmin(np.abs(r)))
+            out[i] = int(np.sum(r.real > 0))
+        return out
+
     def _phase_change(self, theta, path, h, c0, c1) -> np.ndarray:
         """Continuous change of ``arg det P`` along ``path`` for every headway.
 
@@ -458,6 +481,40 @@ class NeutralSolver:
                 lam[k:k + 1], theta, 0.0, a, self.method, partials=c0[i] + a * c1[i])[0]))
                 for k, i in enumerate(hi)])
         return phase if theta != 0.0 else phase - np.angle(lam)
+
+    def crossing_at(self, h: float, theta: float, omega0: float, a0: float) -> tuple[float, float] | None:
+        """Newton-refine a crossing of mode ``theta`` near ``(omega0, a0)`` at headway ``h``."""
+        c0, c1 = self._affine(np.array([float(h)]))
+        th, om, aa, hi = np.array([theta]), np.array([omega0]), np.array([a0]), np.array([0])
+        for _ in range(30):
+            g, gw, ga = self._newton_terms(th, om, aa, hi, c0, c1)
+            det = gw.real * ga.imag - ga.real * gw.imag
+            if not np.isfinite(det[0]) or det[0] == 0:
+                return None
+            sw = (-g.real * ga.imag + ga.real * g.imag) / det
+            sa = (-gw.real * g.imag + gw.imag * g.real) / det
+            om, aa = om + sw, aa + sa
+            if abs(sw[0]) + abs(sa[0]) < 1e-13 * (1 + abs(om[0]) + abs(aa[0])):
+                return float(om[0]), float(aa[0])
+        return None
+
+    def envelope(self, h: float, crossing: Crossing, bracket: tuple[float, float], sense: int) -> float:
+        """Extreme (``sense=+1``: largest, ``-1``: smallest) ``a`` of a crossing branch over the
+        mode angles in ``bracket``, by continuation in ``theta`` and bounded Brent search."""
+        from scipy.optimize import minimize_scalar
+
+        state = {"om": crossing.omega, "a": crossing.a}
+
+        def f(theta):
+            got = self.crossing_at(h, theta, state["om"], state["a"])
+            if got is None:
+                return -sense * crossing.a
+            state["om"], state["a"] = got
+            return -sense * got[1]
+
+        res = minimize_scalar(f, bounds=bracket, method="bounded", options={"xatol": 1e-10})
+        best = -sense * res.fun
+        return max(best, crossing.a) if sense > 0 else min(best, crossing.a)
 
     def _intervals(self, h: float, crossings: list[Crossing], anchor: int) -> StableSet:
         crossings = sorted(crossings, key=lambda c: c.a)

@@ -22,7 +22,8 @@ from .delays import DelayMethod
 from .linear import LinearRing
 from .spectral import spectral_eigenvalues
 
-__all__ = ["ModeRoots", "mode_roots", "rightmost_root", "ring_modes", "residual", "refine_root"]
+__all__ = ["ModeRoots", "RightmostRoot", "mode_roots", "rightmost_root", "ring_modes", "residual",
+           "refine_root", "matrix_polynomial_roots"]
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,7 @@ def _dedupe(roots: np.ndarray, tol: float = 1e-8) -> np.ndarray:
     return np.array(out, dtype=complex)
 
 
-def _polynomial_roots(C: np.ndarray) -> np.ndarray:
+def matrix_polynomial_roots(C: np.ndarray) -> np.ndarray:
     """Eigenvalues of the matrix polynomial ``sum_j C_j lambda^j`` (finite ones)."""
     d, n = C.shape[0] - 1, C.shape[1]
     if d == 0:
@@ -171,7 +172,7 @@ def mode_roots(ring: LinearRing, theta: float, h: float, a: float,
         cand = approx[: max(4 * count, 16)]
         roots = refine_root(ring, cand, theta, h, a, method)
     else:
-        roots = _polynomial_roots(ring.matrix_polynomial(theta, h, a, method))
+        roots = matrix_polynomial_roots(ring.matrix_polynomial(theta, h, a, method))
         if delayed:
             roots = refine_root(ring, roots, theta, h, a, method)
     roots = roots[np.isfinite(roots)]

@@ -1,0 +1,263 @@
+"""``stabmap``: exact neutral-stability maps of multi-platoon car-following models.
+
+A thin layer over :func:`stability.maps.stability_map`: parse, call, print, map errors to
+exit code 2 with one line and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import sys
+import time
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["main", "build_parser"]
+
+PROG = "stabmap"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog=PROG,
+        description="Exact linear stability maps (stable sensitivity a against equilibrium headway h) "
+                    "of multi-platoon car-following models on a ring road or an infinite road.",
+        epilog="Example: stabmap --model twoway --N 4 --delay 0 0.35 0.8 1.2 1.6",
+    )
+    g = ap.add_argument_group("model")
+    g.add_argument("--model", choices=["ovm", "none", "front", "twoway"], default="twoway",
+                   help="inter-platoon connection (default: twoway); ovm = every vehicle an HDV")
+    g.add_argument("--N", type=int, default=None, help="identical CAV platoons of size N (default 4)")
+    g.add_argument("--arrangement", metavar="SPEC",
+                   help="a repeating cell instead of --N, front to back: '6,1,1' (a platoon of 6, then "
+                        "two HDVs), '6x15,1x30' (SIZExCOUNT; size 1 = HDV, '1c' = one connected CAV)")
+    g.add_argument("--p", type=float, default=0.3, help="smoothing factor for the platoon behind (twoway)")
+    g.add_argument("--delay", type=float, nargs="+", default=[0.0], metavar="T",
+                   help="forward communication delay(s) t_df in s; several values give several curves")
+    g.add_argument("--delay-bwd", type=float, default=None, metavar="T",
+                   help="backward delay t_db in s (default: equal to each --delay)")
+    g.add_argument("--delay-target", choices=["headway", "remote"], default="headway",
+                   help="delay the whole headway (the paper) or only the remote vehicle's position")
+    g.add_argument("--reaction-delay", type=float, default=0.0, metavar="T",
+                   help="reaction time of every vehicle in s: the whole law acts on the delayed state")
+    g.add_argument("--delay-method", default="exact", metavar="{exact,pade:K,taylor}",
+                   help="exact (transcendental; default), Pade [K/K], or the paper's first-order Taylor")
+    g.add_argument("--ovf", nargs=3, type=float, default=[7.0, 37.0, 20.0], metavar=("HS", "HF", "VF"),
+                   help="cosine optimal velocity function h_s, h_f (m), v_f (m/s); default 7 37 20")
+    s = ap.add_argument_group("scan")
+    s.add_argument("--h", type=float, nargs="+", default=None, metavar="H", help="headway(s) in m")
+    s.add_argument("--h-range", type=float, nargs=2, default=None, metavar=("MIN", "MAX"),
+                   help="headway range in m (default: the open interval (h_s, h_f))")
+    s.add_argument("--h-points", type=int, default=61, metavar="K", help="headways in the range (default 61)")
+    d = s.add_mutually_exclusive_group()
+    d.add_argument("--ring-vehicles", type=int, default=None, metavar="M",
+                   help="a finite ring of M vehicles (its discrete Fourier modes)")
+    d.add_argument("--continuum", action="store_true", help="an infinitely long road (default)")
+    s.add_argument("--a-max", type=float, default=5.0, help="upper end of the sensitivity range, 1/s (default 5)")
+    s.add_argument("--theta-points", type=int, default=64, help="continuum: mode angles in (0, pi] (default 64)")
+    o = ap.add_argument_group("output")
+    o.add_argument("--format", choices=["table", "csv", "json"], default="table")
+    o.add_argument("--plot", metavar="PATH", default=None,
+                   help="figure file, PNG/PDF/SVG by extension (default: stabmap_<model>_<cell>.png)")
+    o.add_argument("--no-plot", action="store_true", help="write no figure")
+    o.add_argument("--criterion", action="store_true",
+                   help="print the derived long-wave criterion beside the paper's printed theorem")
+    o.add_argument("--latex", action="store_true", help="with --criterion: LaTeX instead of plain text")
+    o.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    return ap
+
+
+class UsageError(ValueError):
+    """A bad option value."""
+
+
+def _check(args) -> None:
+    if args.N is not None and args.arrangement is not None:
+        raise UsageError("give either --N or --arrangement, not both")
+    if args.N is not None and args.N < 1:
+        raise UsageError(f"--N must be an integer >= 1, got {args.N}")
+    for t in args.delay:
+        if not (np.isfinite(t) and t >= 0):
+            raise UsageError(f"--delay must be >= 0 s, got {t:g}")
+    for name in ("delay_bwd", "reaction_delay"):
+        t = getattr(args, name)
+        if t is not None and not (np.isfinite(t) and t >= 0):
+            raise UsageError(f"--{name.replace('_', '-')} must be >= 0 s, got {t:g}")
+    if not (np.isfinite(args.p) and args.p >= 0):
+        raise UsageError(f"--p must be >= 0, got {args.p:g}")
+    if not (np.isfinite(args.a_max) and args.a_max > 0):
+        raise UsageError(f"--a-max must be > 0, got {args.a_max:g}")
+    if args.h_points < 1:
+        raise UsageError(f"--h-points must be >= 1, got {args.h_points}")
+    if args.theta_points < 2:
+        raise UsageError(f"--theta-points must be >= 2, got {args.theta_points}")
+    if args.ring_vehicles is not None and args.ring_vehicles < 1:
+        raise UsageError(f"--ring-vehicles must be >= 1, got {args.ring_vehicles}")
+    if args.h is not None and args.h_range is not None:
+        raise UsageError("give either --h or --h-range, not both")
+    if args.latex and not args.criterion:
+        raise UsageError("--latex goes with --criterion")
+
+
+def _headways(args, ovf) -> np.ndarray:
+    if args.h is not None:
+        return np.asarray(args.h, dtype=float)
+    lo, hi = args.h_range if args.h_range is not None else (ovf.h_s, ovf.h_f)
+    if not hi > lo:
+        raise UsageError(f"--h-range needs MIN < MAX, got {lo:g} {hi:g}")
+    if args.h_range is None:  # the open interval: V' = 0 at both ends
+        return np.linspace(lo, hi, args.h_points + 2)[1:-1]
+    return np.linspace(lo, hi, args.h_points)
+
+
+def _fmt_intervals(iv) -> str:
+    if not iv:
+        return "none"
+    return " U ".join(f"({lo:.4g}, {'a_max' if hi is None else f'{hi:.4g}'}]" for lo, hi in iv)
+
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.4g}"
+
+
+def _table(sm, rows_max: int = 15) -> str:
+    out = io.StringIO()
+    out.write(f"{sm.model.label}; cell {sm.arrangement.label}; {sm.domain}; delays {sm.method.label}; "
+              f"a in (0, {sm.a_max:g}]\n")
+    theorem = sm.theorem_label or "no printed theorem"
+    for curve in sm.curves:
+        out.write(f"\ndelay t_df = {curve.delay:g} s, t_db = {curve.delay_bwd:g} s\n")
+        out.write(f"{'h (m)':>8} {'V_prime':>8}  {'stable a (exact)':<30} {'theorem':>8} {'longwave':>8}\n")
+        pts = curve.points
+        step = max(1, int(np.ceil(len(pts) / rows_max)))
+        for pt in pts[::step]:
+            out.write(f"{pt.h:8.3f} {pt.slope:8.4f}  {_fmt_intervals(pt.stable_a):<30} "
+                      f"{_fmt(pt.theorem):>8} {_fmt(pt.longwave):>8}\n")
+        if step > 1:
+            out.write(f"(every {step}th of {len(pts)} headways; --format csv or json for all)\n")
+    out.write(f"\ntheorem: {theorem}; longwave: derived lambda_2 > 0 boundary\n")
+    for note in sm.notes:
+        out.write(f"note: {note}\n")
+    return out.getvalue()
+
+
+def _csv(sm) -> str:
+    out = io.StringIO()
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(["delay", "delay_bwd", "h", "V_prime", "interval", "a_lo", "a_hi", "theorem", "longwave"])
+    for curve in sm.curves:
+        for pt in curve.points:
+            ivs = pt.stable_a or [(None, None)]
+            for k, (lo, hi) in enumerate(ivs):
+                w.writerow([curve.delay, curve.delay_bwd, pt.h, pt.slope, k if pt.stable_a else "",
+                            "" if lo is None else lo, "" if hi is None else hi,
+                            "" if pt.theorem is None else pt.theorem,
+                            "" if pt.longwave is None else pt.longwave])
+    return out.getvalue()
+
+
+def _criterion(model, arrangement, latex: bool) -> dict:
+    from .criteria import LongWaveCriterion, printed_criterion
+    import sympy as sp
+
+    pc = printed_criterion(model, arrangement)
+    printed = None
+    if pc is not None:
+        N = pc.N
+        if pc.label.startswith("Theorem 1"):
+            printed = sp.sympify(f"2*{N}*V'/(({N}-1)**2+1)", locals={"V'": sp.Symbol("V'")})
+        elif pc.label.startswith("Bando"):
+            printed = sp.sympify("2*Vp").subs("Vp", sp.Symbol("V'"))
+        else:
+            Vp, p, td = sp.symbols("V' p t_d")
+            printed = 2 * Vp / ((1 + 2 * p) * (N - 2 * td * Vp))
+            if pc.label.endswith("(p = 0)"):
+                printed = printed.subs(p, 0)
+    lw = LongWaveCriterion(model, arrangement)
+    show = sp.latex if latex else sp.sstr
+    return {
+        "printed_theorem": pc.label if pc else None,
+        "printed_condition": None if printed is None else f"a > {show(printed)}",
+        "lambda1": show(lw.lambda1),
+        "lambda2": show(lw.lambda2),
+        "derived_condition": "lambda_2 > 0" + ("" if not lw.critical else
+                                               "  <=>  a > " + " or ".join(show(c) for c in lw.critical)),
+    }
+
+
+def run(argv: Sequence[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    from .arrangement import Arrangement, parse_arrangement
+    from .base import ovm
+    from .maps import stability_map
+    from .ovf import CosineOVF
+    from .platoon import PlatoonModel
+
+    _check(args)
+    ovf = CosineOVF(*args.ovf)
+    arrangement = (parse_arrangement(args.arrangement) if args.arrangement is not None
+                   else Arrangement.uniform(4 if args.N is None else args.N))
+    model = PlatoonModel(args.model, base=ovm(ovf), p=args.p, delay=args.delay[0],
+                         delay_bwd=args.delay_bwd, delay_target=args.delay_target,
+                         reaction_delay=args.reaction_delay)
+    h = _headways(args, ovf)
+    t0 = time.perf_counter()
+    progress = None
+    if not args.quiet:
+        progress = lambda msg: print(f"{PROG}: {msg} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    sm = stability_map(model, arrangement, delays=args.delay, delay_bwd=args.delay_bwd, headways=h,
+                       ring_vehicles=args.ring_vehicles, a_max=args.a_max, method=args.delay_method,
+                       theta_points=args.theta_points, progress=progress)
+    crit = _criterion(model, arrangement, args.latex) if args.criterion else None
+    if args.format == "json":
+        d = sm.to_dict()
+        if crit is not None:
+            d["criterion"] = crit
+        print(json.dumps(d))
+    elif args.format == "csv":
+        sys.stdout.write(_csv(sm))
+    else:
+        if crit is not None:
+            print("printed theorem :", crit["printed_theorem"] or "none for this configuration",
+                  "" if crit["printed_condition"] is None else f"-> {crit['printed_condition']}")
+            print("derived lambda_1:", crit["lambda1"])
+            print("derived lambda_2:", crit["lambda2"])
+            print("derived criterion:", crit["derived_condition"])
+            print()
+        sys.stdout.write(_table(sm))
+    if not args.no_plot:
+        path = args.plot or f"stabmap_{args.model}_{arrangement.label.replace(',', '-')}.png"
+        ext = os.path.splitext(path)[1].lower()
+        if ext not in (".png", ".pdf", ".svg"):
+            raise UsageError(f"--plot {path!r}: expected a .png, .pdf or .svg file name")
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from .plot import plot_stability_map
+
+        ax = plot_stability_map(sm)
+        ax.figure.savefig(path, dpi=200)
+        print(f"{PROG}: figure written to {os.path.abspath(path)}", file=sys.stderr if args.format != "table" else sys.stdout)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point; returns the exit code (2 for bad input, with one line on stderr)."""
+    try:
+        return run(argv)
+    except (ValueError, NotImplementedError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,287 @@
+"""Closed-form stability criteria: the paper's Theorems 1-2 as printed, and the long-wave
+criterion the toolkit derives from the model itself.
+
+**Long-wave expansion.** Along the translation branch, the root of mode ``theta`` is
+``lambda(theta) = lambda_1 (i theta) + lambda_2 (i theta)^2 + ...``; writing ``eps = i theta``,
+``P(lambda(eps), eps) x(eps) = 0`` with ``x(0) = (1, ..., 1)`` (a uniform shift) and ordinary
+perturbation theory with the left null vector ``w`` of ``P(0, 0)`` give
+
+    lambda_1 = -(w P_eps x0) / (w P_lam x0),
+    lambda_2 = -w [(P_lam lambda_1 + P_eps) x1 + (P_lamlam lambda_1^2 / 2 + P_lameps lambda_1
+               + P_epseps / 2) x0] / (w P_lam x0),
+
+with ``P(0, 0) x1 = -(P_lam lambda_1 + P_eps) x0``. Since ``Re lambda = -lambda_2 theta^2 + ...``,
+long waves are stable iff ``lambda_2 > 0``. Both a symbolic (SymPy) and a numeric version are
+provided; they are computed independently and checked against each other in the tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import sympy as sp
+
+from .arrangement import Arrangement
+from .delays import DelayMethod
+from .linear import LinearRing
+from .platoon import PlatoonModel
+from .symbols import Vp, a, lam, p, tau_b, tau_f, tau_r
+
+__all__ = [
+    "theorem1", "theorem2", "printed_criterion", "PrintedCriterion",
+    "LongWaveCriterion", "longwave_coefficients",
+]
+
+
+def theorem1(N: int, slope):
+    """Theorem 1 as printed: no connection, identical platoons of size ``N``:
+    stable if ``a > 2 N V'(h) / ((N - 1)^2 + 1)``.
+
+    Examples
+    --------
+    >>> theorem1(1, 1.0), theorem1(2, 1.0)      # both reduce to the OVM's a > 2 V'
+    (2.0, 2.0)
+    """
+    return 2 * N * np.asarray(slope, dtype=float) / ((N - 1) ** 2 + 1)
+
+
+def theorem2(N: int, slope, p: float, delay: float):
+    """Theorem 2 as printed: two-way connection, ``t_df = t_db = t_d``:
+    stable if ``a > 2 V' / ((1 + 2p)(N - 2 t_d V'))``; ``inf`` where ``N <= 2 t_d V'``
+    (the printed formula then admits no stable ``a``).
+
+    Examples
+    --------
+    >>> round(float(theorem2(1, 1.0, 0.3, 0.0)), 6)     # Zhu et al. 2018: 2 V' / (1 + 2p)
+    1.25
+    """
+    slope = np.asarray(slope, dtype=float)
+    den = (1 + 2 * p) * (N - 2 * delay * slope)
+    with np.errstate(divide="ignore"):
+        return np.where(den > 0, 2 * slope / np.where(den > 0, den, 1.0), np.inf)
+
+
+@dataclass(frozen=True)
+class PrintedCriterion:
+    """Which printed criterion applies to a configuration, and its label."""
+
+    label: str
+    N: int
+    p: float
+    delay: float
+
+    def __call__(self, slope):
+        if self.label.startswith("Theorem 1"):
+            return theorem1(self.N, slope)
+        if self.label.startswith("Bando"):
+            return 2 * np.asarray(slope, dtype=float)
+        return theorem2(self.N, slope, self.p, self.delay)
+
+
+def printed_criterion(model: PlatoonModel, arrangement: Arrangement) -> PrintedCriterion | None:
+    """The paper's printed criterion for this configuration, or ``None`` where none exists.
+
+    Theorem 1 covers no connection with identical platoons; Theorem 2 the two-way connection
+    with identical platoons and equal delays (and, with ``p = 0``, the front connection, as the
+    paper does for Fig. ``stabplot2``); the all-HDV ring gets the classical OVM criterion
+    ``a > 2 V'`` (Bando et al. 1995). Reaction times, remote-only delays and mixed arrangements
+    have no printed criterion.
+    """
+    if model.reaction_delay or not (arrangement.is_uniform or model.connection == "ovm"):
+        return None
+    if model.base.ovf is None or model.base.template is None:
+        return None
+    if model.connection == "ovm":
+        return PrintedCriterion("Bando et al. 1995 (a > 2V')", 1, 0.0, 0.0)
+    pl = arrangement.platoons[0]
+    if not pl.cav:
+        return PrintedCriterion("Bando et al. 1995 (a > 2V')", 1, 0.0, 0.0)
+    if model.connection == "none":
+        return PrintedCriterion("Theorem 1", pl.size, 0.0, 0.0)
+    if model.delay_target != "headway":
+        return None
+    if model.connection == "front":
+        return PrintedCriterion("Theorem 2 (p = 0)", pl.size, 0.0, model.tau_f)
+    if model.tau_f != model.tau_b:
+        return None
+    return PrintedCriterion("Theorem 2", pl.size, model.p, model.tau_f)
+
+
+# -- derived long-wave criterion ---------------------------------------------------------------
+def _perturbation(P0, Pl, Pe, Pll, Ple, Pee, solve, nullvec):
+    """Second-order perturbation of the translation branch; works for SymPy or NumPy matrices."""
+    n = P0.shape[0]
+    x0 = np.ones(n) if isinstance(P0, np.ndarray) else sp.ones(n, 1)
+    w = nullvec(P0)
+    dot = (lambda u, M, x: u @ M @ x) if isinstance(P0, np.ndarray) else (lambda u, M, x: (u.T * M * x)[0, 0])
+    denom = dot(w, Pl, x0)
+    lam1 = -dot(w, Pe, x0) / denom
+    rhs = -(Pl * lam1 + Pe) @ x0 if isinstance(P0, np.ndarray) else -(Pl * lam1 + Pe) * x0
+    x1 = solve(P0, rhs, w)
+    second = (Pl * lam1 + Pe)
+    third = Pll * lam1**2 / 2 + Ple * lam1 + Pee / 2
+    lam2 = -(dot(w, second, x1) + dot(w, third, x0)) / denom
+    return lam1, lam2
+
+
+def _sympy_solve(P0, rhs, w):
+    """Solve the singular system ``P0 x = rhs`` with the gauge ``x[0] = 0``."""
+    n = P0.shape[0]
+    drop = next(i for i in range(n) if w[i] != 0)  # a dependent equation
+    rows = [i for i in range(n) if i != drop]
+    A = P0.extract(rows, list(range(1, n)))
+    sol = A.LUsolve(rhs.extract(rows, [0]))
+    return sp.Matrix([0] + list(sol))
+
+
+def _sympy_nullvec(P0):
+    ns = P0.T.nullspace()
+    if len(ns) != 1:
+        raise ValueError("the translation root is not simple (degenerate equilibrium)")
+    return ns[0]
+
+
+def _numpy_solve(P0, rhs, w):
+    x = np.linalg.lstsq(P0[:, 1:], rhs, rcond=None)[0]
+    return np.concatenate(([0.0], x))
+
+
+def _numpy_nullvec(P0):
+    u, s, vh = np.linalg.svd(P0.T)
+    return vh[-1].conj()
+
+
+class LongWaveCriterion:
+    """The long-wave criterion derived symbolically from a model (common-point case).
+
+    Parameters
+    ----------
+    model : PlatoonModel
+    arrangement : Arrangement
+    method : DelayMethod or str
+        The delay treatment inside the expansion (``exact`` and ``pade:K`` agree here; the
+        first-order ``taylor`` treatment drops the ``tau^2`` terms).
+
+    Examples
+    --------
+    >>> from stability import PlatoonModel, Arrangement
+    >>> lw = LongWaveCriterion(PlatoonModel("ovm"), Arrangement.uniform(1))
+    >>> lw.lambda2
+    V'/2 - V'**2/a
+    >>> lw.critical
+    [2*V']
+    """
+
+    def __init__(self, model: PlatoonModel, arrangement: Arrangement,
+                 method: DelayMethod | str = "exact") -> None:
+        self.model, self.arrangement = model, arrangement
+        self.method = DelayMethod.parse(method)
+        self.ring = LinearRing(model, arrangement)
+
+    @cached_property
+    def _coefficients(self) -> tuple[sp.Expr, sp.Expr]:
+        eps = sp.Symbol("epsilon")
+        M = self.ring.symbolic_mode_matrix(-sp.I * eps, self.method)
+        at0 = {lam: 0, eps: 0}
+        d = lambda *v: sp.diff(M, *v).subs(at0) if v else M.subs(at0)
+        lam1, lam2 = _perturbation(d(), d(lam), d(eps), d(lam, lam), d(lam, eps), d(eps, eps),
+                                   _sympy_solve, _sympy_nullvec)
+        return sp.simplify(lam1), sp.simplify(sp.expand(lam2))
+
+    @property
+    def lambda1(self) -> sp.Expr:
+        """First-order coefficient (a speed: waves travel at ``-lambda_1`` cells... per unit theta)."""
+        return self._coefficients[0]
+
+    @property
+    def lambda2(self) -> sp.Expr:
+        """Second-order coefficient: long waves are stable iff ``lambda_2 > 0``."""
+        return self._coefficients[1]
+
+    @cached_property
+    def critical(self) -> list[sp.Expr]:
+        """The roots in ``a`` of ``lambda_2 = 0`` (the candidate boundaries), as SymPy expressions."""
+        num = sp.numer(sp.together(self.lambda2))
+        return [r for r in sp.solve(num, a) if r != 0]
+
+    def values(self) -> dict[sp.Symbol, float]:
+        v = self.model.values
+        return {p: v[p], tau_f: v[tau_f], tau_b: v[tau_b], tau_r: v[tau_r]}
+
+    def condition(self, slope: float, sens) -> np.ndarray:
+        """``lambda_2 > 0`` at ``V' = slope`` for sensitivities ``sens`` (vectorized)."""
+        f = sp.lambdify((Vp, a), self.lambda2.subs(self.values()), "numpy")
+        return np.asarray(f(float(slope), np.asarray(sens, dtype=float)), dtype=float) > 0
+
+    def critical_values(self, slope: float) -> list[float]:
+        """Positive real roots in ``a`` of ``lambda_2 = 0`` at ``V' = slope``."""
+        num = sp.numer(sp.together(self.lambda2.subs(self.values()).subs(Vp, float(slope))))
+        poly = sp.Poly(sp.expand(num), a)
+        roots = np.roots([complex(c) for c in poly.all_coeffs()]) if poly.degree() > 0 else []
+        return sorted(float(r.real) for r in roots if abs(r.imag) < 1e-9 * (1 + abs(r)) and r.real > 0)
+
+    def stable_set(self, slope: float, a_max: float) -> list[tuple[float, float]]:
+        """Intervals of ``(0, a_max]`` where ``lambda_2 > 0`` at ``V' = slope``.
+
+        Boundaries are the positive roots of the numerator and denominator of ``lambda_2``
+        (as a rational function of ``a``); the sign is evaluated between them.
+        """
+        expr = sp.together(self.lambda2.subs(self.values()).subs(Vp, float(slope)))
+        edges = set()
+        for part in (sp.numer(expr), sp.denom(expr)):
+            poly = sp.Poly(sp.expand(part), a)
+            if poly.degree() > 0:
+                for r in np.roots([complex(c) for c in poly.all_coeffs()]):
+                    if abs(r.imag) < 1e-9 * (1 + abs(r)) and 0 < r.real < a_max:
+                        edges.add(float(r.real))
+        pts = [0.0, *sorted(edges), float(a_max)]
+        f = sp.lambdify(a, expr, "numpy")
+        out: list[tuple[float, float]] = []
+        for lo, hi in zip(pts[:-1], pts[1:]):
+            if hi > lo and float(np.real(f(0.5 * (lo + hi)))) > 0:
+                if out and out[-1][1] == lo:
+                    lo = out.pop()[0]
+                out.append((lo, hi))
+        return out
+
+    def latex(self) -> str:
+        """``lambda_1``, ``lambda_2`` and the criterion as LaTeX."""
+        return (rf"\lambda_1 = {sp.latex(self.lambda1)},\quad \lambda_2 = {sp.latex(self.lambda2)},"
+                rf"\quad \text{{stable iff }} \lambda_2 > 0")
+
+
+def longwave_coefficients(ring: LinearRing, h: float, sens: float,
+                          method: DelayMethod | str = "exact") -> tuple[float, float]:
+    """Numeric ``(lambda_1, lambda_2)`` at headway ``h`` and sensitivity ``sens``.
+
+    The derivatives of ``P(lambda, eps)`` at the origin are formed analytically from the
+    linearized couplings (delay factors: ``E'(0) = -tau``, ``E''(0) = tau^2``, or 0 for the
+    first-order Taylor treatment), independently of the symbolic route.
+    """
+    method = DelayMethod.parse(method)
+    pv = ring.partial_values(h, sens)
+    coeff = ring._factor * pv[ring._point, ring._partial]
+    n = ring.n
+    e2 = 0.0 if method.kind == "taylor" else 1.0
+    mats = {k: np.zeros((n, n)) for k in ("0", "l", "e", "ll", "le", "ee")}
+    tr = ring.reaction_delay
+    for r, c, s, lag, kind, v in zip(ring._row, ring._col, ring._shift, ring._lag, ring._kind, coeff):
+        L = lag + tr  # E(tau_r) E(lag) = exp(-lambda (tau_r + lag)) to second order
+        # g(lambda) = lambda^kind E(lambda, L); its Taylor coefficients at 0
+        if kind == 0:
+            g0, g1, g2 = 1.0, -L, e2 * L * L + (0.0 if e2 else 2 * lag * tr)
+        else:
+            g0, g1, g2 = 0.0, 1.0, -2 * L
+        # h(eps) = exp(eps s): 1, s, s^2
+        mats["0"][r, c] -= v * g0
+        mats["l"][r, c] -= v * g1
+        mats["e"][r, c] -= v * g0 * s
+        mats["ll"][r, c] -= v * g2
+        mats["le"][r, c] -= v * g1 * s
+        mats["ee"][r, c] -= v * g0 * s * s
+    mats["ll"] += 2 * np.eye(n)
+    lam1, lam2 = _perturbation(mats["0"], mats["l"], mats["e"], mats["ll"], mats["le"], mats["ee"],
+                               _numpy_solve, _numpy_nullvec)
+    return float(np.real(lam1)), float(np.real(lam2))

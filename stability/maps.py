@@ -1,0 +1,280 @@
+"""Stability maps: stable intervals of ``a`` against the equilibrium headway, for one or more delays.
+
+:func:`stability_map` is what the ``stabmap`` command runs. For a finite ring of ``M`` vehicles
+the modes are the ring's discrete Fourier modes; for the continuum (an infinitely long road)
+``theta`` runs over a grid of ``(0, pi]`` refined towards 0, and the long-wave limit
+``theta -> 0+`` is imposed exactly through the derived criterion ``lambda_2 > 0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .arrangement import Arrangement
+from .criteria import LongWaveCriterion, longwave_coefficients, printed_criterion
+from .delays import DelayMethod
+from .linear import LinearRing
+from .neutral import NeutralSolver, StableSet
+from .platoon import PlatoonModel
+from .roots import ring_modes
+
+__all__ = ["StabilityPoint", "NeutralCurve", "StabilityMap", "stability_map", "continuum_modes",
+           "default_headways"]
+
+
+@dataclass(frozen=True)
+class StabilityPoint:
+    """Stability at one headway: the exact stable intervals and the closed-form criteria."""
+
+    h: float
+    slope: float
+    stable_a: list[tuple[float, float | None]]
+    theorem: float | None
+    longwave: float | None
+    unstable_at_a_max: int = 0
+
+    @property
+    def critical_a(self) -> float | None:
+        """Lower end of the stable interval reaching ``a_max``, if any."""
+        if self.stable_a and self.stable_a[-1][1] is None:
+            return self.stable_a[-1][0]
+        return None
+
+    def to_dict(self) -> dict:
+        return {"h": self.h, "V_prime": self.slope,
+                "stable_a": [[lo, hi] for lo, hi in self.stable_a],
+                "theorem": self.theorem, "longwave": self.longwave,
+                "unstable_roots_at_a_max": self.unstable_at_a_max}
+
+
+@dataclass(frozen=True)
+class NeutralCurve:
+    """All points of one delay setting."""
+
+    delay: float
+    delay_bwd: float
+    points: list[StabilityPoint]
+
+    def to_dict(self) -> dict:
+        return {"delay": self.delay, "delay_bwd": self.delay_bwd,
+                "points": [pt.to_dict() for pt in self.points]}
+
+
+@dataclass(frozen=True)
+class StabilityMap:
+    """The result of :func:`stability_map`; plot it with :func:`stability.plot.plot_stability_map`."""
+
+    model: PlatoonModel
+    arrangement: Arrangement
+    ring_vehicles: int | None
+    a_max: float
+    method: DelayMethod
+    curves: list[NeutralCurve]
+    theorem_label: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def domain(self) -> str:
+        return "continuum" if self.ring_vehicles is None else f"ring of {self.ring_vehicles} vehicles"
+
+    def to_dict(self) -> dict:
+        m = self.model
+        return {
+            "model": m.connection,
+            "base": m.base.name,
+            "arrangement": self.arrangement.label,
+            "p": m.p if m.connection == "twoway" else None,
+            "delay_target": m.delay_target,
+            "reaction_delay": m.reaction_delay,
+            "delay_method": self.method.label,
+            "ring_vehicles": self.ring_vehicles,
+            "continuum": self.ring_vehicles is None,
+            "a_max": self.a_max,
+            "theorem_label": self.theorem_label,
+            "notes": self.notes,
+            "curves": [c.to_dict() for c in self.curves],
+        }
+
+    def to_json(self, **kw) -> str:
+        return json.dumps(self.to_dict(), **kw)
+
+
+def default_headways(model: PlatoonModel, points: int = 61) -> np.ndarray:
+    """``points`` headways spread across the open sensitive range ``(h_s, h_f)`` of the OVF."""
+    lo, hi = model.base.ovf.sensitive_range if model.base.ovf is not None else (1.0, 50.0)
+    if not np.isfinite(lo):
+        lo, hi = 5.0, 50.0
+    return np.linspace(lo, hi, points + 2)[1:-1]
+
+
+def continuum_modes(points: int = 64) -> np.ndarray:
+    """Mode angles for the continuum: 0, and ``pi (k/K)^2`` for ``k = 1..K`` (dense near 0)."""
+    k = np.arange(1, points + 1)
+    return np.concatenate(([0.0], np.pi * (k / points) ** 2))
+
+
+def _intersect(a: list[tuple[float, float]], b: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    out, i, j = [], 0, 0
+    while i < len(a) and j < len(b):
+        lo, hi = max(a[i][0], b[j][0]), min(a[i][1], b[j][1])
+        if hi > lo:
+            out.append((lo, hi))
+        if a[i][1] < b[j][1]:
+            i += 1
+        else:
+            j += 1
+    return out
+
+
+def _longwave_set(ring: LinearRing, h: float, a_max: float, method) -> list[tuple[float, float]]:
+    """Intervals of ``(0, a_max]`` where ``lambda_2 > 0``, from the numeric expansion
+    (cells too large for the symbolic route)."""
+    from scipy.optimize import brentq
+
+    f = lambda x: longwave_coefficients(ring, h, x, method)[1]
+    grid = np.geomspace(1e-6 * a_max, a_max, 200)
+    vals = np.array([f(x) for x in grid])
+    edges = [brentq(f, grid[k], grid[k + 1], xtol=1e-14, rtol=4e-16)
+             for k in np.flatnonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0)]
+    pts = [0.0, *edges, a_max]
+    return [(lo, hi) for lo, hi in zip(pts[:-1], pts[1:]) if f(0.5 * (lo + hi)) > 0]
+
+
+def stability_map(
+    model: PlatoonModel,
+    arrangement: Arrangement,
+    delays: Sequence[float] = (0.0,),
+    delay_bwd: float | None = None,
+    headways: Sequence[float] | None = None,
+    ring_vehicles: int | None = None,
+    a_max: float = 5.0,
+    method: DelayMethod | str = "exact",
+    theta_points: int = 64,
+    progress: Callable[[str], None] | None = None,
+) -> StabilityMap:
+    """Exact stable intervals of ``a`` across headways, one curve per delay.
+
+    Parameters
+    ----------
+    model : PlatoonModel
+        Its ``delay`` and ``delay_bwd`` are replaced by each entry of ``delays`` (and by
+        ``delay_bwd`` if given, else the same value).
+    arrangement : Arrangement
+        The repeating cell.
+    delays : sequence of float
+        Forward communication delays, s (one curve each).
+    delay_bwd : float, optional
+        Backward delay for every curve; default equal to the forward delay.
+    headways : sequence of float, optional
+        Equilibrium headways, m; default :func:`default_headways`.
+    ring_vehicles : int, optional
+        ``M`` for a finite ring (a multiple of the cell size); ``None`` for the continuum.
+    a_max : float
+        Upper end of the sensitivity range, 1/s.
+    method : DelayMethod or str
+        ``"exact"`` (default), ``"pade:K"``, ``"taylor"``.
+    theta_points : int
+        Continuum only: number of mode angles in ``(0, pi]``.
+    progress : callable, optional
+        Receives one line of text per finished curve.
+
+    Examples
+    --------
+    >>> from stability import PlatoonModel, Arrangement
+    >>> sm = stability_map(PlatoonModel("none"), Arrangement.uniform(3), headways=[22.0])
+    >>> pt = sm.curves[0].points[0]
+    >>> round(pt.critical_a, 6), round(pt.theorem, 6)       # Theorem 1 holds for N = 3
+    (1.256637, 1.256637)
+    """
+    method = DelayMethod.parse(method)
+    if not (np.isfinite(a_max) and a_max > 0):
+        raise ValueError(f"a_max must be > 0, got {a_max}")
+    if ring_vehicles is not None:
+        if isinstance(ring_vehicles, bool) or int(ring_vehicles) != ring_vehicles or ring_vehicles < 1:
+            raise ValueError(f"ring vehicles M must be a positive integer, got {ring_vehicles!r}")
+        if ring_vehicles % arrangement.size:
+            raise ValueError(f"ring vehicles M={ring_vehicles} is not a multiple of the cell size "
+                             f"{arrangement.size} (arrangement {arrangement.label})")
+        modes = ring_modes(ring_vehicles // arrangement.size)
+    else:
+        modes = continuum_modes(theta_points)
+    h = default_headways(model) if headways is None else np.asarray(headways, dtype=float)
+    slopes = model.base.slope(h)
+    if model.base.ovf is not None:
+        bad = np.flatnonzero(~(slopes > 0))
+        if bad.size:
+            lo, hi = model.base.ovf.sensitive_range
+            raise ValueError(f"headway h={h[bad[0]]:g} m has V'(h) = 0: the OVF is flat there, so the "
+                             f"equilibrium is degenerate (no restoring force); expected {lo:g} < h < {hi:g}")
+    printed = None
+    curves = []
+    notes: list[str] = []
+    for d in delays:
+        m = dataclasses.replace(model, delay=float(d), delay_bwd=delay_bwd)
+        ring = LinearRing(m, arrangement)
+        solver = NeutralSolver(ring, modes, a_max, method)
+        sets: list[StableSet] = solver.solve(h)
+        printed = printed_criterion(m, arrangement)
+        lw = _longwave(m, arrangement, ring, method)
+        points = []
+        for k, st in enumerate(sets):
+            intervals = [(lo, a_max if hi is None else hi) for lo, hi in st.intervals]
+            if ring_vehicles is None:  # between grid angles a boundary may reach further
+                intervals = _refine_envelope(solver, st, intervals, modes, a_max)
+            if ring_vehicles is None and ring.common_point:  # the limit theta -> 0+, exactly
+                limit = (lw.stable_set(float(slopes[k]), a_max) if lw is not None
+                         else _longwave_set(ring, float(h[k]), a_max, method))
+                intervals = _intersect(intervals, limit)
+            intervals = [(lo, None if hi >= a_max else hi) for lo, hi in intervals]
+            th = None
+            if printed is not None:
+                val = float(printed(slopes[k]))
+                th = val if np.isfinite(val) else None
+            lw_crit = None
+            if lw is not None:
+                roots = [r for r in lw.critical_values(float(slopes[k])) if r <= a_max]
+                lw_crit = max(roots) if roots else None
+            points.append(StabilityPoint(float(h[k]), float(slopes[k]), intervals, th,
+                                         lw_crit, st.unstable_at_a_max))
+        curves.append(NeutralCurve(m.tau_f, m.tau_b, points))
+        if progress is not None:
+            progress(f"delay {m.tau_f:g} s: {len(points)} headways done")
+    return StabilityMap(model, arrangement, ring_vehicles, float(a_max), method, curves,
+                        printed.label if printed else None, notes)
+
+
+def _refine_envelope(solver: NeutralSolver, st: StableSet, intervals, modes, a_max):
+    """Continuum: move each boundary to the extreme of its crossing branch between grid angles.
+
+    A lower end (roots leave the right half-plane as ``a`` grows) is the largest crossing ``a``
+    over the neighbouring angles; an upper end the smallest.
+    """
+    out = []
+    for lo, hi in intervals:
+        for end, sense in ((lo, +1), (hi, -1)):
+            if end <= 0 or end >= a_max:
+                continue
+            c = min(st.crossings, key=lambda c: abs(c.a - end))
+            if abs(c.a - end) > 1e-9 * (1 + end) or c.theta == 0:
+                continue
+            k = int(np.argmin(np.abs(modes - c.theta)))
+            bracket = (modes[max(k - 1, 1)], modes[min(k + 1, len(modes) - 1)])
+            if bracket[1] <= bracket[0]:
+                continue
+            new = float(solver.envelope(st.h, c, bracket, sense))
+            lo, hi = (new, hi) if sense > 0 else (lo, new)
+        if hi > lo:
+            out.append((lo, hi))
+    return out
+
+
+def _longwave(model, arrangement, ring, method) -> LongWaveCriterion | None:
+    """The symbolic long-wave criterion where it is affordable (common point, small cell)."""
+    if not ring.common_point or arrangement.size > 12 or model.base.template is None:
+        return None
+    return LongWaveCriterion(model, arrangement, method if method.kind == "taylor" else "exact")
