@@ -134,30 +134,38 @@ class NeutralSolver:
 
     # -- bounds and grids ---------------------------------------------------------------------
     def _radius(self, c0: np.ndarray, c1: np.ndarray) -> float:
-        """Radius beyond which no root with ``Re lambda >= 0`` exists, for every ``a <= a_max``.
+        """Radius beyond which ``P(lambda)`` is nonsingular for every ``a <= a_max``.
 
-        On ``Re lambda >= 0`` every delay factor has modulus ``<= 1``, so row ``i`` of
-        ``P - lambda^2 I`` is bounded by ``A_i |lambda| + B_i``; ``P`` is nonsingular where
-        ``|lambda|^2 > max_i (A_i |lambda| + B_i)``.
+        Row ``i`` of ``lambda^2 I - P`` is bounded by ``sum_e |c_e| |lambda|^{s_e} |E_e|`` (times
+        ``|E(tau_r)|``). On ``Re lambda >= 0`` the exact and Pade factors have ``|E| <= 1``, so
+        this bounds every unstable root and every crossing; the first-order Taylor factor obeys
+        ``|E| <= 1 + |lambda| tau`` everywhere. ``P`` is nonsingular where ``|lambda|^2`` exceeds
+        every row's bound (strict diagonal dominance).
         """
         r = self.ring
-        f = (np.abs(c0) + self.a_max * np.abs(c1)).max(axis=0)  # (points, 3)
+        taylor = self.method.kind == "taylor"
+        f = (np.abs(c0) + self.a_max * np.abs(c1)).max(axis=0)  # bounds of |f| per point
         mag = np.abs(r._factor) * f[r._point, r._partial]
-        A, B = np.zeros(r.n), np.zeros(r.n)
-        np.add.at(A, r._row[r._kind == 1], mag[r._kind == 1])
-        np.add.at(B, r._row[r._kind == 0], mag[r._kind == 0])
-        A, B = A.max(), B.max()
-        if self.method.kind != "taylor":
-            return 1.05 * (A + np.sqrt(A * A + 4 * B)) / 2 + 0.05
-        # first-order Taylor factors grow like 1 + |lambda| tau: find where |lambda|^2 wins
-        tau_c, tau_r = max(self.ring.lags), self.ring.reaction_delay
-        w = np.geomspace(1e-3, 1e6, 2000)
-        ok = w**2 > (1 + w * tau_r) * (A * w + B) * (1 + w * tau_c)
-        if not ok[-1]:
-            raise ValueError("with the first-order Taylor treatment the characteristic roots escape "
-                             "to infinity for a <= a_max; use --delay-method exact or pade:K")
-        last_bad = np.flatnonzero(~ok)
-        return 1.05 * (w[last_bad[-1] + 1] if last_bad.size else w[0]) + 0.05
+        P = np.polynomial.polynomial
+        worst = 0.0
+        for i in range(r.n):
+            rhs = np.zeros(1)
+            for e in np.flatnonzero(r._row == i):
+                term = mag[e] * (np.array([0.0, 1.0]) if r._kind[e] else np.ones(1))
+                if taylor and r._lag[e]:
+                    term = P.polymul(term, [1.0, r._lag[e]])
+                rhs = P.polyadd(rhs, term)
+            if taylor and r.reaction_delay:
+                rhs = P.polymul(rhs, [1.0, r.reaction_delay])
+            gap = P.polysub([0.0, 0.0, 1.0], rhs)  # |lambda|^2 - bound
+            gap = np.trim_zeros(gap, "b")
+            if gap.size < 3 or gap[-1] <= 0 or gap.size > 3 and gap[-1] <= 0:
+                raise ValueError("with the first-order Taylor treatment the characteristic roots escape "
+                                 "to infinity for a <= a_max; use --delay-method exact or pade:K")
+            roots = P.polyroots(gap)
+            real = roots[np.abs(roots.imag) < 1e-9 * (1 + np.abs(roots))].real
+            worst = max(worst, real.max(initial=0.0))
+        return 1.05 * worst + 0.05
 
     def _omega_grid(self, R: float, real: bool) -> np.ndarray:
         """Frequencies in ``(0, R]`` (and their negatives for a complex mode).
@@ -252,8 +260,7 @@ class NeutralSolver:
                 hi, g = np.nonzero((s[:, :-1] * s[:, 1:]) < 0)
                 one = np.ones_like(ab[hi, g])
                 cands = self._candidates(omega, hi, g, (ab[hi, g], one), (ab[hi, g + 1], one))
-            pending.append((cands[0], np.full(cands[0].size, mi), cands[1], cands[2],
-                            np.full(cands[0].size, omega[1] - omega[0])))
+            pending.append((cands[0], np.full(cands[0].size, mi), *cands[1:]))
             if self.method.kind == "taylor":
                 anchor += self._count_polynomial(theta, h, c0, c1)
             else:
@@ -281,7 +288,7 @@ class NeutralSolver:
         hi, g = hi[off], g[off]
         left, right = (left[0][off], left[1][off]), (right[0][off], right[1][off])
         if hi.size == 0:
-            return np.zeros(0, dtype=int), np.zeros(0), np.zeros(0)
+            return np.zeros(0, dtype=int), np.zeros(0), np.zeros(0), np.zeros(0)
         with np.errstate(all="ignore"):
             ab0, ab1 = left[0] / left[1], right[0] / right[1]
         # match each branch to its nearest value at the next grid point; every matched branch
@@ -316,7 +323,8 @@ class NeutralSolver:
         with np.errstate(all="ignore"):
             aa = ((n0 + t * dn) / (d0 + t * dd)).real
         keep = np.isfinite(aa) & (aa > 1e-9 * self.a_max) & (aa < 1.5 * self.a_max + 1)
-        return hi[keep], om[keep], aa[keep]
+        step = omega[g + 1] - omega[g]
+        return hi[keep], om[keep], aa[keep], step[keep]
 
     def _det(self, theta, lam, a, hi, c0, c1):
         """``det P(lam; a)`` for candidates (arrays over candidates; ``theta`` too)."""

@@ -132,7 +132,7 @@ def matrix_polynomial_roots(C: np.ndarray) -> np.ndarray:
 def _default_nodes(ring: LinearRing, h: float, a: float) -> int:
     tau = max(ring.lags) + ring.reaction_delay
     pv = np.abs(ring.partial_values(h, a)).max()
-    return int(np.clip(24 + 6 * tau * (1 + pv), 24, 80))
+    return int(np.clip(20 + 3 * tau * (1 + pv), 20, 36))
 
 
 def mode_roots(ring: LinearRing, theta: float, h: float, a: float,

@@ -1,0 +1,112 @@
+"""Neutral stability against independent computations."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from reference import stable_intervals_full
+from stability import Arrangement, CosineOVF, LinearRing, PlatoonModel, parse_arrangement
+from stability.neutral import NeutralSolver
+from stability.roots import rightmost_root, ring_modes
+
+
+def solve(model, arrangement, M, h, a_max=4.0, **kw):
+    ring = LinearRing(model, arrangement)
+    return NeutralSolver(ring, ring_modes(M // arrangement.size), a_max, **kw).solve([h])[0]
+
+
+@pytest.mark.parametrize(
+    "connection, cell, M, h, p",
+    [
+        ("ovm", "1", 60, 22.0, 0.3),
+        ("none", "3", 60, 18.0, 0.3),
+        ("none", "5", 60, 27.0, 0.3),
+        ("front", "2", 60, 15.0, 0.3),
+        ("twoway", "4", 60, 22.0, 0.3),
+        ("twoway", "4", 64, 12.0, 0.8),
+        ("twoway", "1c", 60, 30.0, 0.2),
+        ("none", "6,1,1", 64, 22.0, 0.3),
+        ("twoway", "3,1", 60, 20.0, 0.5),
+    ],
+)
+def test_finite_ring_matches_full_unreduced_system(connection, cell, M, h, p):
+    """Every boundary of the reduced per-mode computation equals the full 2M x 2M system's."""
+    model = PlatoonModel(connection, p=p)
+    arr = parse_arrangement(cell)
+    st_ = solve(model, arr, M, h)
+    grid, g, edges = stable_intervals_full(model, arr, M, h, 4.0)
+    ends = [x for iv in st_.intervals for x in iv if x not in (0.0, None)]
+    assert len(ends) == len(edges)
+    np.testing.assert_allclose(ends, edges, rtol=1e-6)
+    # stability on the scan grid agrees point by point
+    for a, rate in zip(grid, g):
+        inside = any(lo < a and (hi is None or a < hi) for lo, hi in st_.intervals)
+        if min(abs(a - e) for e in edges or [np.inf]) > 1e-6:
+            assert inside == (rate < 0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(h=st.floats(8.0, 36.0), M=st.integers(3, 200))
+def test_ovm_ring_closed_form(h, M):
+    """OVM ring of M cars: mode k is stable iff a > 2 V' cos^2(pi k / M); the longest wave decides."""
+    V = CosineOVF()
+    s = solve(PlatoonModel("ovm"), Arrangement.uniform(1), M, h, a_max=5.0)
+    expected = 2 * float(V.derivative(h)) * np.cos(np.pi / M) ** 2
+    assert s.critical_a == pytest.approx(expected, rel=1e-10)
+    assert s.intervals == [(s.critical_a, None)]
+
+
+@pytest.mark.parametrize("delay, h", [(0.35, 12.0), (0.8, 22.0), (1.2, 18.0), (1.6, 22.0), (2.0, 26.0)])
+def test_delayed_boundaries_against_rightmost_roots(delay, h):
+    """With exact delays, each boundary separates rightmost roots of opposite sign (spectral
+    discretization + Newton, an independent route to the spectrum)."""
+    model = PlatoonModel("twoway", delay=delay)
+    arr = Arrangement.uniform(4)
+    ring = LinearRing(model, arr)
+    modes = ring_modes(10)
+    if True:
+        s = NeutralSolver(ring, modes, 5.0).solve([h])[0]
+        ends = sorted({x for iv in s.intervals for x in iv if x not in (0.0, None)})
+        for e in ends:
+            below = rightmost_root(ring, h, e * (1 - 1e-5), modes, nodes=24).growth_rate
+            above = rightmost_root(ring, h, e * (1 + 1e-5), modes, nodes=24).growth_rate
+            assert below * above < 0
+        probes = np.linspace(0.1, 5.0, 6)
+        for a in probes:
+            inside = any(lo < a and (hi is None or a < hi) for lo, hi in s.intervals)
+            rate = rightmost_root(ring, h, a, modes, nodes=24).growth_rate
+            if abs(rate) > 1e-7:
+                assert inside == (rate < 0), (h, a, rate)
+
+
+def test_reaction_time_ovm_has_a_closed_stable_window():
+    """Bando et al. 1998: with a reaction time the OVM is stable only on a bounded window of a."""
+    model = PlatoonModel("ovm", reaction_delay=0.3)
+    arr = Arrangement.uniform(1)
+    ring = LinearRing(model, arr)
+    modes = ring_modes(60)
+    s = NeutralSolver(ring, modes, 8.0).solve([30.0])[0]
+    assert len(s.intervals) == 1
+    lo, hi = s.intervals[0]
+    assert hi is not None and 0 < lo < hi < 8.0
+    for a, sign in ((lo * 0.999, 1), ((lo + hi) / 2, -1), (hi * 1.001, 1)):
+        assert np.sign(rightmost_root(ring, 30.0, a, modes).growth_rate) == sign
+
+
+def test_pade_and_exact_agree_and_taylor_differs():
+    model = PlatoonModel("twoway", delay=0.8)
+    arr = Arrangement.uniform(4)
+    exact = solve(model, arr, 120, 22.0, a_max=5.0).critical_a
+    errs = [abs(solve(model, arr, 120, 22.0, a_max=5.0, method=f"pade:{K}").critical_a - exact) for K in (1, 2, 4, 6)]
+    assert errs[-1] < 1e-8 * exact
+    assert all(e2 <= e1 * 1.01 + 1e-13 for e1, e2 in zip(errs, errs[1:]))
+    taylor = solve(model, arr, 120, 22.0, a_max=5.0, method="taylor").critical_a
+    assert abs(taylor - exact) > 1e-3
+
+
+def test_bad_inputs():
+    ring = LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1))
+    with pytest.raises(ValueError, match="a_max"):
+        NeutralSolver(ring, ring_modes(10), -1.0)
+    with pytest.raises(ValueError, match="modes"):
+        NeutralSolver(ring, [4.0], 1.0)
