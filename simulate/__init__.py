@@ -1,1 +1,13 @@
-"""Time-domain ring-road simulation of the platoon models of :mod:`stability`."""
+"""Time-domain ring-road simulation of the platoon models of :mod:`stability` (paper Section 4)."""
+
+from .config import DelayNoise, Perturbation, RingConfig
+from .metrics import Summary, headway_spread, ring_headways, settling_time, speed_envelope
+from .result import SimulationResult, load_npz
+from .ring import simulate, simulate_ensemble
+
+__all__ = [
+    "DelayNoise", "Perturbation", "RingConfig",
+    "Summary", "headway_spread", "ring_headways", "settling_time", "speed_envelope",
+    "SimulationResult", "load_npz",
+    "simulate", "simulate_ensemble",
+]

@@ -1,0 +1,287 @@
+"""The parameters of one ring-road run: the paper's Section 4 setup as defaults.
+
+Every constant of the paper's experiments is a field of :class:`RingConfig`; the vehicles'
+equations come from the shared model (:class:`stability.PlatoonModel`), never from here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+
+from stability import Arrangement, PlatoonModel
+
+__all__ = ["Perturbation", "DelayNoise", "RingConfig"]
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """Initial deviation from the equilibrium.
+
+    Parameters
+    ----------
+    position, speed : float
+        Amplitudes, m and m/s. Without ``mode``: ``x_i = e_i + r_i``, ``v_i = V + rbar_i`` with
+        ``r_i, rbar_i ~ U(-amplitude, amplitude)`` drawn from the run's seed (positions first),
+        as in the paper. With ``mode = k``: ``x_i = e_i + position cos(2 pi k i / M + phase)`` and
+        ``v_i = V + speed cos(2 pi k i / M + phase)`` (deterministic).
+    mode : int, optional
+        Fourier mode number ``k`` (``0 < k < M``).
+    phase : float
+        Phase of the mode, rad.
+
+    Examples
+    --------
+    >>> Perturbation().position, Perturbation(mode=1, speed=0.0).mode
+    (2.5, 1)
+    """
+
+    position: float = 2.5
+    speed: float = 2.5
+    mode: int | None = None
+    phase: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.position) and self.position >= 0):
+            raise ValueError(f"position perturbation must be >= 0 m, got {self.position}")
+        if not (math.isfinite(self.speed) and self.speed >= 0):
+            raise ValueError(f"speed perturbation must be >= 0 m/s, got {self.speed}")
+        if self.mode is not None and (isinstance(self.mode, bool) or int(self.mode) != self.mode):
+            raise ValueError(f"perturbation mode must be an integer, got {self.mode!r}")
+
+    def draw(self, rng: np.random.Generator, vehicles: int) -> tuple[np.ndarray, np.ndarray]:
+        """Position and speed offsets of ``vehicles`` vehicles (rear of the first cell first)."""
+        if self.mode is None:
+            dx = rng.uniform(-self.position, self.position, vehicles)
+            dv = rng.uniform(-self.speed, self.speed, vehicles)
+            return dx, dv
+        shape = np.cos(2 * np.pi * self.mode * np.arange(vehicles) / vehicles + self.phase)
+        return self.position * shape, self.speed * shape
+
+
+@dataclass(frozen=True)
+class DelayNoise:
+    """Random part ``r_d`` of a stochastic communication delay ``t_d = t0 + r_d``.
+
+    ``t0`` is the model's constant delay (``tau_f`` forward, ``tau_b`` backward). Each
+    communication link (a leader's term with a delay) draws its own ``r_d`` independently.
+
+    Parameters
+    ----------
+    kind : {"uniform", "exponential"}
+        ``r_d ~ U(0, scale)``, or exponential with mean ``scale`` truncated at
+        ``10 * scale``.
+    scale : float
+        s, ``>= 0``.
+    hold : float
+        Seconds a draw is held: ``0`` (default) draws anew every step; ``inf`` draws once per
+        run (a fixed, random delay per link).
+
+    Examples
+    --------
+    >>> DelayNoise("uniform", 0.2).max_value
+    0.2
+    """
+
+    kind: Literal["uniform", "exponential"] = "uniform"
+    scale: float = 0.2
+    hold: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("uniform", "exponential"):
+            raise ValueError(f"unknown delay noise {self.kind!r}: expected 'uniform' or 'exponential'")
+        if not (math.isfinite(self.scale) and self.scale >= 0):
+            raise ValueError(f"delay noise scale must be >= 0 s, got {self.scale}")
+        if not self.hold >= 0:
+            raise ValueError(f"delay noise hold must be >= 0 s, got {self.hold}")
+
+    @property
+    def max_value(self) -> float:
+        """Largest possible draw, s."""
+        return self.scale if self.kind == "uniform" else 10.0 * self.scale
+
+    def sample(self, rng: np.random.Generator, shape) -> np.ndarray:
+        """Draws of ``r_d`` (s)."""
+        if self.kind == "uniform":
+            return rng.random(shape) * self.scale
+        return np.minimum(rng.standard_exponential(shape) * self.scale, self.max_value)
+
+
+@dataclass(frozen=True, eq=False)
+class RingConfig:
+    """One ring-road experiment; defaults are the paper's Section 4.
+
+    Parameters
+    ----------
+    model : stability.PlatoonModel
+        Connection level, base law (OVM with the cosine OVF ``(7, 37, 20)``), ``p``, delays.
+    arrangement : stability.Arrangement
+        The cell of platoons repeated around the ring (or one whole-ring arrangement).
+    vehicles : int
+        Vehicles on the ring, a multiple of the cell size.
+    L : float
+        Ring length, m.
+    T, dt : float
+        Duration and time step, s.
+    a : float
+        Sensitivity, 1/s.
+    a_max : float
+        Maximum acceleration ``a_m``, m/s^2.
+    a_brake : float
+        Emergency braking deceleration ``a_b < 0``, m/s^2.
+    tau_safe : float
+        Safety time headway of ``h_m``, s.
+    vehicle_length : float
+        ``l``, m: ``h_m`` at zero closing speed, and a headway below it is a collision.
+    cap_acceleration, emergency_braking, nonnegative_speed : bool
+        The paper's nonlinear modifications; switch all off (:meth:`linear`) for
+        linear-regime checks.
+    perturbation : Perturbation
+        Initial deviation from equilibrium.
+    delay_noise : DelayNoise, optional
+        Random part of the communication delays; ``None``: constant delays.
+    seed : int, optional
+        Seed of the initial perturbation and of the delay noise; ``None``: fresh entropy (the
+        value used is recorded in the result).
+    save_interval : float, optional
+        Seconds between stored frames (a multiple of ``dt``); ``None`` stores the initial and
+        final states only.
+    settle_tol : float
+        Settled when the spread (max minus min over vehicles) of the headways' deviations from
+        equilibrium is below this, m, and stays below it to the end.
+
+    Examples
+    --------
+    >>> cfg = RingConfig()
+    >>> cfg.steps, cfg.headway, cfg.cells
+    (40000, 22.0, 24)
+    """
+
+    model: PlatoonModel = field(default_factory=lambda: PlatoonModel("none"))
+    arrangement: Arrangement = field(default_factory=lambda: Arrangement.uniform(5))
+    vehicles: int = 120
+    L: float = 2640.0
+    T: float = 4000.0
+    dt: float = 0.1
+    a: float = 0.6
+    a_max: float = 3.0
+    a_brake: float = -8.0
+    tau_safe: float = 4.0
+    vehicle_length: float = 5.0
+    cap_acceleration: bool = True
+    emergency_braking: bool = True
+    nonnegative_speed: bool = True
+    perturbation: Perturbation = field(default_factory=Perturbation)
+    delay_noise: DelayNoise | None = None
+    seed: int | None = 0
+    save_interval: float | None = 1.0
+    settle_tol: float = 0.1
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    # -- validation ---------------------------------------------------------------------------
+    def validate(self) -> None:
+        """Raise ``ValueError`` (one line) for an inconsistent configuration."""
+        if isinstance(self.vehicles, bool) or not isinstance(self.vehicles, (int, np.integer)) \
+                or self.vehicles < 1:
+            raise ValueError(f"vehicle count must be an integer >= 1, got {self.vehicles!r}")
+        n = self.arrangement.size
+        if self.vehicles % n:
+            raise ValueError(
+                f"arrangement {self.arrangement.label!r} has {n} vehicles per cell, "
+                f"which does not divide {self.vehicles} vehicles"
+            )
+        for name in ("L", "T", "dt", "a", "a_max", "tau_safe", "vehicle_length", "settle_tol"):
+            val = getattr(self, name)
+            if not (isinstance(val, (int, float, np.floating)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"require {name} > 0, got {val!r}")
+        if not (math.isfinite(self.a_brake) and self.a_brake < 0):
+            raise ValueError(f"require a_brake < 0 (a deceleration), got {self.a_brake!r}")
+        if not self.L > self.vehicles * self.vehicle_length:
+            raise ValueError(
+                f"ring too short: {self.vehicles} vehicles of length {self.vehicle_length:g} m "
+                f"need L > {self.vehicles * self.vehicle_length:g} m, got L = {self.L:g} m"
+            )
+        steps = self.T / self.dt
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
+            raise ValueError(f"T = {self.T:g} s must be a whole number of steps dt = {self.dt:g} s")
+        if self.save_interval is not None:
+            s = self.save_interval / self.dt
+            if not (self.save_interval > 0 and abs(s - round(s)) < 1e-9 * max(1.0, s)):
+                raise ValueError(
+                    f"save interval {self.save_interval:g} s must be a positive multiple of dt = {self.dt:g} s"
+                )
+        if self.seed is not None and (isinstance(self.seed, bool) or int(self.seed) != self.seed
+                                      or self.seed < 0):
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if self.perturbation.mode is not None and not 0 < self.perturbation.mode < self.vehicles:
+            raise ValueError(
+                f"perturbation mode must be in 1..{self.vehicles - 1}, got {self.perturbation.mode}"
+            )
+        if self.max_lag > self.T:
+            raise ValueError(
+                f"delay {self.max_lag:g} s (reaction + communication + noise) is longer than the run T = {self.T:g} s"
+            )
+
+    # -- derived quantities ---------------------------------------------------------------------
+    @property
+    def steps(self) -> int:
+        """Time steps of the run."""
+        return int(round(self.T / self.dt))
+
+    @property
+    def save_every(self) -> int:
+        """Steps between stored frames (0: initial and final state only)."""
+        return 0 if self.save_interval is None else int(round(self.save_interval / self.dt))
+
+    @property
+    def headway(self) -> float:
+        """Mean (equilibrium) headway ``L / vehicles``, m."""
+        return self.L / self.vehicles
+
+    @property
+    def cells(self) -> int:
+        """Copies of the arrangement's cell around the ring."""
+        return self.vehicles // self.arrangement.size
+
+    @property
+    def max_lag(self) -> float:
+        """Longest time (s) back in the history any term reads."""
+        comm = max(self.model.tau_f, self.model.tau_b) if self.model.connection in ("front", "twoway") else 0.0
+        if self.delay_noise is not None and self.model.connection in ("front", "twoway"):
+            comm += self.delay_noise.max_value
+        return float(self.model.reaction_delay) + comm
+
+    def replace(self, **changes: Any) -> "RingConfig":
+        """A copy with some fields changed (validated)."""
+        return replace(self, **changes)
+
+    def linear(self) -> "RingConfig":
+        """The same run with the nonlinear modifications (cap, braking, ``v >= 0``) off."""
+        return replace(self, cap_acceleration=False, emergency_braking=False, nonnegative_speed=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready parameters of the run (model and arrangement as labels and values)."""
+        m = self.model
+        out: dict[str, Any] = {
+            "connection": m.connection,
+            "base": m.base.name,
+            "ovf": m.base.ovf.name if m.base.ovf is not None else None,
+            "p": float(m.p),
+            "delay": m.tau_f,
+            "delay_bwd": m.tau_b,
+            "delay_target": m.delay_target,
+            "reaction_delay": float(m.reaction_delay),
+            "arrangement": self.arrangement.label,
+        }
+        for k in ("vehicles", "L", "T", "dt", "a", "a_max", "a_brake", "tau_safe", "vehicle_length",
+                  "cap_acceleration", "emergency_braking", "nonnegative_speed", "seed",
+                  "save_interval", "settle_tol"):
+            out[k] = getattr(self, k)
+        out["perturbation"] = asdict(self.perturbation)
+        out["delay_noise"] = None if self.delay_noise is None else asdict(self.delay_noise)
+        return out

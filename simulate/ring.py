@@ -1,0 +1,308 @@
+"""The ring-road engine: build every vehicle's law from the shared model and step it in time.
+
+Each vehicle's acceleration is the shared model's weighted sum (:meth:`stability.PlatoonModel.laws`)
+
+    acc_i = sum_k w_k f(H_k, DV_k, v_i(t - tau_r)),
+    H_k = sign(o_k) (x_{i+o_k}(t - tau_r - tau_k) - x_i(t - tau_r - tau_s)) / |o_k|,
+
+(``DV_k`` the same with speeds, ``tau_s = tau_k`` for ``delay_target="headway"``, 0 for
+``"remote"``; a wrapped neighbour's position gets ``+-L``), then the paper's nonlinear
+modifications (emergency braking when the current headway is below ``h_m``, else the cap
+``min(acc, a_m)``) and the modified Euler step ``v += acc dt; x += (v_old + v_new)/2 dt`` with
+``v >= 0``. Delayed states are read from a stored history by linear interpolation between steps.
+Before ``t = 0`` every vehicle is taken to have driven at its initial speed
+(``x(t) = x(0) + v(0) t``), so an equilibrium start is a steady state for every model.
+
+Runs with the same base law, vehicle count, ``T``, ``dt`` and save interval are advanced
+together along a batch axis (:func:`simulate_ensemble`); each run's arithmetic is independent of
+the batch, so per-run results are identical to separate runs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable, Literal, Sequence
+
+import numpy as np
+import sympy as sp
+
+from stability import equilibrium
+
+from .config import RingConfig
+from .kernel import make_kernel, sp_key, split_lag
+from .metrics import Summary, ring_headways
+from .result import SimulationResult
+
+__all__ = ["simulate", "simulate_ensemble", "CHUNK_STEPS"]
+
+#: Steps advanced per kernel call (progress and delay-noise blocks); fixed, so results never
+#: depend on how a run is split.
+CHUNK_STEPS = 500
+
+Backend = Literal["numba", "python"]
+
+
+@dataclass
+class _Plan:
+    """Everything one run needs, as NumPy arrays."""
+
+    config: RingConfig
+    seed: int
+    eq_h: np.ndarray
+    eq_speed: float
+    x0: np.ndarray
+    v0: np.ndarray
+    terms: dict[str, np.ndarray]
+    tr: tuple[int, float]
+    links: int
+    lag_steps: int
+    noise_rng: np.random.Generator | None
+
+
+def _plan(config: RingConfig) -> _Plan:
+    model, M, dt = config.model, config.vehicles, config.dt
+    seed = config.seed
+    if seed is None:
+        seed = int(np.random.SeedSequence().entropy % (2**63))
+    eq = equilibrium(model, config.arrangement, config.headway, config.a)
+    eq_h = np.tile(eq.headways, config.cells)
+    base_x = eq.positions(config.cells)
+    dx, dv = config.perturbation.draw(np.random.default_rng(seed), M)
+    x0 = base_x + dx
+    v0 = np.full(M, eq.speed) + dv
+
+    laws = model.laws(config.arrangement)
+    vals = model.values
+    tau_r = float(model.reaction_delay)
+    headway_target = model.delay_target == "headway"
+    rows: dict[str, list] = {k: [] for k in ("other", "wrap", "gaps", "w", "on", "of", "sn", "sf",
+                                              "link", "tau", "self")}
+    start = [0]
+    links = 0
+    max_lag = tau_r
+    n = len(laws)
+    for i in range(M):
+        for term in laws[i % n].terms:
+            j = i + term.offset
+            tau = float(term.delay.subs(vals))
+            on, of = split_lag(tau_r + tau, dt)
+            sn, sf = split_lag(tau_r + tau, dt) if headway_target else split_lag(tau_r, dt)
+            is_link = term.delay != sp.S.Zero
+            rows["other"].append(j % M)
+            rows["wrap"].append(float(j // M))
+            rows["gaps"].append(float(term.offset))  # signed: H = (x_o - x_s) / offset
+            rows["w"].append(float(term.weight.subs(vals)))
+            rows["on"].append(on)
+            rows["of"].append(of)
+            rows["sn"].append(sn)
+            rows["sf"].append(sf)
+            rows["link"].append(links if is_link else -1)
+            rows["tau"].append(tau)
+            rows["self"].append(headway_target)
+            links += int(is_link)
+            extra = config.delay_noise.max_value if (is_link and config.delay_noise) else 0.0
+            max_lag = max(max_lag, tau_r + tau + extra)
+        start.append(len(rows["other"]))
+    kinds = {"other": np.int64, "on": np.int64, "sn": np.int64, "link": np.int64, "self": np.bool_}
+    terms = {k: np.asarray(vv, dtype=kinds.get(k, np.float64)) for k, vv in rows.items()}
+    terms["start"] = np.asarray(start, dtype=np.int64)
+    nl, fl = split_lag(max_lag, dt)
+    lag_steps = nl + (1 if fl > 0 else 0)
+    noise_rng = None
+    if config.delay_noise is not None and links:
+        noise_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
+    return _Plan(config, seed, eq_h, float(eq.speed), x0, v0, terms, split_lag(tau_r, dt),
+                 links, lag_steps, noise_rng)
+
+
+class _NoiseStream:
+    """Per-step delay noise of one run: draw ``d`` covers steps ``[d H, (d + 1) H)``."""
+
+    def __init__(self, plan: _Plan) -> None:
+        cfg = plan.config
+        self.noise = cfg.delay_noise
+        self.rng = plan.noise_rng
+        self.links = plan.links
+        hold = 0.0 if self.noise is None else self.noise.hold
+        self.hold_steps = None if not np.isfinite(hold) else max(1, int(round(hold / cfg.dt)))
+        self.current: np.ndarray | None = None
+        self.current_index = -1
+
+    def block(self, g0: int, n: int, width: int) -> np.ndarray:
+        out = np.zeros((n, max(width, 1)))
+        if self.rng is None:
+            return out
+        if self.hold_steps is None:  # one draw per run
+            if self.current is None:
+                self.current = self.noise.sample(self.rng, self.links)
+            out[:, : self.links] = self.current
+            return out
+        H = self.hold_steps
+        d = (g0 + np.arange(n)) // H
+        first = d[0] if self.current_index != d[0] else d[0] + 1
+        count = d[-1] - first + 1
+        fresh = self.noise.sample(self.rng, (max(count, 0), self.links))
+        table = fresh if self.current_index != d[0] else np.vstack([self.current[None], fresh])
+        out[:, : self.links] = table[d - d[0]]
+        self.current = table[-1]
+        self.current_index = d[-1]
+        return out
+
+
+def _pad(arrays: list[np.ndarray], fill) -> np.ndarray:
+    width = max(1, max(len(a) for a in arrays))
+    out = np.full((len(arrays), width), fill, dtype=arrays[0].dtype)
+    for b, a in enumerate(arrays):
+        out[b, : len(a)] = a
+    return out
+
+
+def _run_group(plans: list[_Plan], backend: Backend, progress: Callable[[float], None] | None):
+    cfg0 = plans[0].config
+    B, M, N, dt, S = len(plans), cfg0.vehicles, cfg0.steps, cfg0.dt, cfg0.save_every
+    kernel = make_kernel(cfg0.model.base, jit=(backend == "numba"))
+    K = 1 if max(p.lag_steps for p in plans) == 0 else max(p.lag_steps for p in plans) + 1
+    hx = np.empty((B, K, M))
+    hv = np.empty((B, K, M))
+    for b, p in enumerate(plans):
+        for g in range(-(K - 1), 1):
+            hx[b, g % K] = p.x0 + p.v0 * (g * dt)
+            hv[b, g % K] = p.v0
+    frames = N // S + 1 if S else 1
+    out_x = np.empty((B, frames, M))
+    out_v = np.empty((B, frames, M))
+    out_x[:, 0] = hx[:, 0]
+    out_v[:, 0] = hv[:, 0]
+
+    def col(name, dtype=np.float64):
+        return np.array([getattr(p.config, name) for p in plans], dtype=dtype)
+
+    T = [p.terms for p in plans]
+    tab = {k: _pad([t[k] for t in T], -1 if k == "link" else 0) for k in T[0] if k != "start"}
+    tab["gaps"][tab["gaps"] == 0] = 1.0
+    start = np.stack([t["start"] for t in T])
+    width = max(p.links for p in plans)
+    has_noise = any(p.noise_rng is not None for p in plans)
+    streams = [_NoiseStream(p) for p in plans]
+    prev_brake = np.zeros((B, M), dtype=np.bool_)
+    prev_coll = np.zeros((B, M), dtype=np.bool_)
+    counters = np.zeros((B, 3), dtype=np.int64)
+    counters[:, 2] = -1
+    extremes = np.tile(np.array([np.inf, -np.inf, np.inf]), (B, 1))
+    acc = np.zeros((B, M))
+    args = (dt, K, col("L"), col("a"), col("a_max"), col("a_brake"), col("tau_safe"),
+            col("vehicle_length"), col("cap_acceleration", np.bool_), col("emergency_braking", np.bool_),
+            col("nonnegative_speed", np.bool_), col("settle_tol"),
+            np.array([p.tr[0] for p in plans], dtype=np.int64),
+            np.array([p.tr[1] for p in plans]), np.stack([p.eq_h for p in plans]),
+            start, tab["other"], tab["wrap"], tab["gaps"], tab["w"], tab["on"], tab["of"],
+            tab["sn"], tab["sf"], tab["link"], tab["tau"],
+            np.array([float(p.config.model.reaction_delay) for p in plans]), tab["self"])
+    tic = time.perf_counter()
+    g = 0
+    while g < N:
+        n = min(CHUNK_STEPS, N - g)
+        if has_noise:
+            noise = np.stack([s.block(g, n, width) for s in streams])
+        else:
+            noise = np.zeros((B, 1, 1))
+        kernel(hx, hv, g, n, g + n == N, *args, noise, has_noise, S, out_x, out_v, 0,
+               prev_brake, prev_coll, counters, extremes, acc)
+        g += n
+        if progress is not None:
+            progress(g / N)
+    elapsed = time.perf_counter() - tic
+
+    results = []
+    for b, p in enumerate(plans):
+        cfg = p.config
+        fx, fv = hx[b, N % K].copy(), hv[b, N % K].copy()
+        fh = ring_headways(fx, cfg.L)
+        dev = fh - p.eq_h
+        last_bad = int(counters[b, 2])
+        settled = last_bad < N
+        finite = bool(np.all(np.isfinite(fx)) and np.all(np.isfinite(fv)))
+        metrics = Summary(
+            settled=settled,
+            settling_time=(last_bad + 1) * dt if settled else None,
+            final_headway_std=float(np.std(fh)),
+            final_spread=float(dev.max() - dev.min()),
+            min_speed=float(extremes[b, 0]),
+            max_speed=float(extremes[b, 1]),
+            min_headway=float(extremes[b, 2]),
+            braking_events=int(counters[b, 0]),
+            collisions=int(counters[b, 1]),
+            finite=finite,
+        )
+        t = np.arange(frames) * (S * dt) if S else np.zeros(1)
+        results.append(SimulationResult(cfg, p.seed, t, out_x[b], out_v[b], p.eq_h, p.eq_speed,
+                                        metrics, fx, fv, elapsed))
+    return results
+
+
+def simulate_ensemble(
+    configs: Sequence[RingConfig],
+    backend: Backend = "numba",
+    progress: Callable[[float], None] | None = None,
+) -> list[SimulationResult]:
+    """Run many configurations, advanced together along a batch axis.
+
+    Runs sharing the base law, vehicle count, ``T``, ``dt`` and save interval form one batch
+    (parallel over runs); arrangements, connections, delays, seeds and every other parameter
+    may differ within a batch. Each result equals that of :func:`simulate` on its own.
+
+    Parameters
+    ----------
+    configs : sequence of RingConfig
+    backend : {"numba", "python"}
+        Compiled kernel, or the same source as plain Python (slow; for checks).
+    progress : callable, optional
+        Called with the completed fraction (0..1) of each batch.
+
+    Examples
+    --------
+    >>> cfg = RingConfig(T=10.0, save_interval=None)
+    >>> runs = simulate_ensemble([cfg.replace(seed=s) for s in (1, 2)])
+    >>> [r.seed for r in runs]
+    [1, 2]
+    """
+    configs = list(configs)
+    if backend not in ("numba", "python"):
+        raise ValueError(f"unknown backend {backend!r}: expected 'numba' or 'python'")
+    plans = [_plan(c) for c in configs]
+    groups: dict[tuple, list[int]] = {}
+    for idx, c in enumerate(configs):
+        key = (sp_key(c.model.base), c.vehicles, c.steps, float(c.dt), c.save_every)
+        groups.setdefault(key, []).append(idx)
+    out: list[SimulationResult | None] = [None] * len(configs)
+    for idxs in groups.values():
+        for idx, res in zip(idxs, _run_group([plans[i] for i in idxs], backend, progress)):
+            out[idx] = res
+    return out  # type: ignore[return-value]
+
+
+def simulate(
+    config: RingConfig | None = None,
+    backend: Backend = "numba",
+    progress: Callable[[float], None] | None = None,
+) -> SimulationResult:
+    """Run one ring-road experiment.
+
+    Parameters
+    ----------
+    config : RingConfig, optional
+        Default: the paper's setup with the no-connection model and platoons of 5.
+    backend : {"numba", "python"}
+    progress : callable, optional
+        Called with the completed fraction (0..1).
+
+    Examples
+    --------
+    >>> from stability import PlatoonModel, Arrangement
+    >>> cfg = RingConfig(PlatoonModel("twoway", delay=0.35), Arrangement.uniform(4), T=20.0)
+    >>> res = simulate(cfg)
+    >>> res.x.shape, res.metrics.collisions
+    ((21, 120), 0)
+    """
+    return simulate_ensemble([config or RingConfig()], backend=backend, progress=progress)[0]
