@@ -75,17 +75,37 @@ def _build(f: Callable, jit: bool):
 
     @njit
     def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
-                cap_on, brake_on, nonneg_on, settle_tol, tr_n, tr_f, eq_h,
-                t_start, t_other, t_wrap, t_gaps, t_w, t_on, t_of, t_sn, t_sf,
+                cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
+                t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
                 t_link, t_tau, t_tr, t_self, noise, has_noise,
                 save_every, out_x, out_v, frame0,
-                prev_brake, prev_coll, counters, extremes, acc):
+                prev_brake, prev_coll, counters, extremes, acc, DX, DV):
         M = hx.shape[1]
+        nlag = lag_n.shape[0]
         inv2ab = 1.0 / (2.0 * abs(a_brake))
+        tr_n = lag_n[tr_id]
+        tr_f = lag_f[tr_id]
         last = nsteps + 1 if final else nsteps
         for s in range(last):
             g = g0 + s
             c = g % K
+            # the delayed states each distinct lag reads (row 0: the current state)
+            for q in range(nlag):
+                s0 = c - lag_n[q]
+                if s0 < 0:
+                    s0 += K
+                fr = lag_f[q]
+                if fr == 0.0:
+                    for i in range(M):
+                        DX[q, i] = hx[s0, i]
+                        DV[q, i] = hv[s0, i]
+                else:
+                    s1 = s0 - 1
+                    if s1 < 0:
+                        s1 += K
+                    for i in range(M):
+                        DX[q, i] = (1.0 - fr) * hx[s0, i] + fr * hx[s1, i]
+                        DV[q, i] = (1.0 - fr) * hv[s0, i] + fr * hv[s1, i]
             dmin = np.inf
             dmax = -np.inf
             vmin = extremes[0]
@@ -93,25 +113,20 @@ def _build(f: Callable, jit: bool):
             hmin = extremes[2]
             for i in range(M):
                 # observation of the current state (safety rule, metrics)
-                xi = hx[c, i]
-                vi = hv[c, i]
+                xi = DX[0, i]
+                vi = DV[0, i]
                 if i == M - 1:
-                    hi = hx[c, 0] + L - xi
-                    vl = hv[c, 0]
+                    hi = DX[0, 0] + L - xi
+                    vl = DV[0, 0]
                 else:
-                    hi = hx[c, i + 1] - xi
-                    vl = hv[c, i + 1]
+                    hi = DX[0, i + 1] - xi
+                    vl = DV[0, i + 1]
                 dev = hi - eq_h[i]
-                if dev < dmin:
-                    dmin = dev
-                if dev > dmax:
-                    dmax = dev
-                if vi < vmin:
-                    vmin = vi
-                if vi > vmax:
-                    vmax = vi
-                if hi < hmin:
-                    hmin = hi
+                dmin = min(dmin, dev)
+                dmax = max(dmax, dev)
+                vmin = min(vmin, vi)
+                vmax = max(vmax, vi)
+                hmin = min(hmin, hi)
                 coll = hi < length
                 if coll and not prev_coll[i]:
                     counters[1] += 1
@@ -119,7 +134,7 @@ def _build(f: Callable, jit: bool):
                 if s == nsteps:
                     continue
                 # the car-following law on the delayed state
-                vr = lagged(hv, c, K, tr_n, tr_f, i)
+                vr = DV[tr_id, i]
                 total = 0.0
                 for k in range(t_start[i], t_start[i + 1]):
                     jo = t_other[k]
@@ -130,24 +145,23 @@ def _build(f: Callable, jit: bool):
                             sn, sf = on, of
                         else:
                             sn, sf = tr_n, tr_f
+                        xo = lagged(hx, c, K, on, of, jo)
+                        vo = lagged(hv, c, K, on, of, jo)
+                        xs = lagged(hx, c, K, sn, sf, i)
+                        vs = lagged(hv, c, K, sn, sf, i)
                     else:
-                        on = t_on[k]
-                        of = t_of[k]
-                        sn = t_sn[k]
-                        sf = t_sf[k]
-                    xo = lagged(hx, c, K, on, of, jo) + t_wrap[k] * L
-                    vo = lagged(hv, c, K, on, of, jo)
-                    xs = lagged(hx, c, K, sn, sf, i)
-                    vs = lagged(hv, c, K, sn, sf, i)
+                        ol = t_ol[k]
+                        sl = t_sl[k]
+                        xo = DX[ol, jo]
+                        vo = DV[ol, jo]
+                        xs = DX[sl, i]
+                        vs = DV[sl, i]
                     gk = t_gaps[k]
-                    total += t_w[k] * f((xo - xs) / gk, (vo - vs) / gk, vr, a)
+                    total += t_w[k] * f((xo + t_wrap[k] * L - xs) / gk, (vo - vs) / gk, vr, a)
                 braking = False
                 if brake_on:
-                    dvp = vi - vl
-                    if dvp < 0.0:
-                        dvp = 0.0
-                    if hi < dvp * dvp * inv2ab + tau_safe * dvp + length:
-                        braking = True
+                    dvp = max(vi - vl, 0.0)
+                    braking = hi < dvp * dvp * inv2ab + tau_safe * dvp + length
                 if braking:
                     total = a_brake
                     if not prev_brake[i]:
@@ -165,13 +179,12 @@ def _build(f: Callable, jit: bool):
                 break
             n1 = (g + 1) % K
             for i in range(M):
-                vo = hv[c, i]
-                xo = hx[c, i]
+                vo = DV[0, i]
                 vn = vo + acc[i] * dt
                 if nonneg_on and vn < 0.0:
                     vn = 0.0
                 hv[n1, i] = vn
-                hx[n1, i] = xo + 0.5 * (vo + vn) * dt
+                hx[n1, i] = DX[0, i] + 0.5 * (vo + vn) * dt
             if save_every > 0 and (g + 1) % save_every == 0:
                 fr = (g + 1) // save_every - frame0
                 for i in range(M):
@@ -180,20 +193,20 @@ def _build(f: Callable, jit: bool):
 
     @pjit
     def run_batch(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
-                  cap_on, brake_on, nonneg_on, settle_tol, tr_n, tr_f, eq_h,
-                  t_start, t_other, t_wrap, t_gaps, t_w, t_on, t_of, t_sn, t_sf,
+                  cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
+                  t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
                   t_link, t_tau, t_tr, t_self, noise, has_noise,
                   save_every, out_x, out_v, frame0,
-                  prev_brake, prev_coll, counters, extremes, acc):
+                  prev_brake, prev_coll, counters, extremes, acc, DX, DV):
         B = hx.shape[0]
         for b in prange(B):
             run_one(hx[b], hv[b], g0, nsteps, final, dt, K, L[b], a[b], a_max[b], a_brake[b],
                     tau_safe[b], length[b], cap_on[b], brake_on[b], nonneg_on[b], settle_tol[b],
-                    tr_n[b], tr_f[b], eq_h[b],
-                    t_start[b], t_other[b], t_wrap[b], t_gaps[b], t_w[b], t_on[b], t_of[b],
-                    t_sn[b], t_sf[b], t_link[b], t_tau[b], t_tr[b], t_self[b], noise[b], has_noise,
+                    lag_n[b], lag_f[b], tr_id[b], eq_h[b],
+                    t_start[b], t_other[b], t_wrap[b], t_gaps[b], t_w[b], t_ol[b], t_sl[b],
+                    t_link[b], t_tau[b], t_tr[b], t_self[b], noise[b], has_noise,
                     save_every, out_x[b], out_v[b], frame0,
-                    prev_brake[b], prev_coll[b], counters[b], extremes[b], acc[b])
+                    prev_brake[b], prev_coll[b], counters[b], extremes[b], acc[b], DX[b], DV[b])
 
     return run_batch
 
@@ -217,6 +230,12 @@ def make_kernel(base, jit: bool = True):
     return _KERNELS[key]
 
 
+_KEYS: dict[int, tuple[object, str]] = {}
+
+
 def sp_key(base) -> str:
     """A key identifying a base law by its expression (one compilation per distinct law)."""
-    return repr(base.law)
+    hit = _KEYS.get(id(base))
+    if hit is None or hit[0] is not base:
+        hit = _KEYS[id(base)] = (base, repr(base.law))
+    return hit[1]

@@ -21,7 +21,7 @@ the batch, so per-run results are identical to separate runs.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Literal, Sequence
 
 import numpy as np
@@ -54,10 +54,28 @@ class _Plan:
     x0: np.ndarray
     v0: np.ndarray
     terms: dict[str, np.ndarray]
-    tr: tuple[int, float]
+    lags: list[tuple[int, float]]
+    tr_id: int
     links: int
     lag_steps: int
     noise_rng: np.random.Generator | None
+
+
+_BASES: dict[str, object] = {}
+
+
+def _canonical(model):
+    """The model with the first-seen instance of an equal base law: the base caches its
+    symbolic equilibrium solution per instance (about 0.7 s each), so equal laws share one."""
+    base = _BASES.setdefault(sp_key(model.base), model.base)
+    return model if base is model.base else replace(model, base=base)
+
+
+def _cell_terms(model, arrangement) -> list[list[tuple[int, float, float, bool]]]:
+    """Numeric ``(offset, weight, delay, is_link)`` of every term of every cell vehicle."""
+    vals = model.values
+    return [[(t.offset, float(t.weight.subs(vals)), float(t.delay.subs(vals)), t.delay != sp.S.Zero)
+             for t in law.terms] for law in model.laws(arrangement)]
 
 
 def _plan(config: RingConfig) -> _Plan:
@@ -65,46 +83,50 @@ def _plan(config: RingConfig) -> _Plan:
     seed = config.seed
     if seed is None:
         seed = int(np.random.SeedSequence().entropy % (2**63))
-    eq = equilibrium(model, config.arrangement, config.headway, config.a)
+    eq = equilibrium(_canonical(model), config.arrangement, config.headway, config.a)
     eq_h = np.tile(eq.headways, config.cells)
     base_x = eq.positions(config.cells)
     dx, dv = config.perturbation.draw(np.random.default_rng(seed), M)
     x0 = base_x + dx
     v0 = np.full(M, eq.speed) + dv
 
-    laws = model.laws(config.arrangement)
-    vals = model.values
     tau_r = float(model.reaction_delay)
     headway_target = model.delay_target == "headway"
-    rows: dict[str, list] = {k: [] for k in ("other", "wrap", "gaps", "w", "on", "of", "sn", "sf",
+    cell = _cell_terms(model, config.arrangement)
+    rows: dict[str, list] = {k: [] for k in ("other", "wrap", "gaps", "w", "ol", "sl",
                                               "link", "tau", "self")}
+    lags: list[tuple[int, float]] = [(0, 0.0)]
+
+    def lag_id(lag: float) -> int:
+        key = split_lag(lag, dt)
+        if key not in lags:
+            lags.append(key)
+        return lags.index(key)
+
+    tr_id = lag_id(tau_r)
     start = [0]
     links = 0
     max_lag = tau_r
-    n = len(laws)
+    n = len(cell)
+    noise_max = config.delay_noise.max_value if config.delay_noise is not None else 0.0
     for i in range(M):
-        for term in laws[i % n].terms:
-            j = i + term.offset
-            tau = float(term.delay.subs(vals))
-            on, of = split_lag(tau_r + tau, dt)
-            sn, sf = split_lag(tau_r + tau, dt) if headway_target else split_lag(tau_r, dt)
-            is_link = term.delay != sp.S.Zero
+        for offset, weight, tau, is_link in cell[i % n]:
+            j = i + offset
+            ol = lag_id(tau_r + tau)
+            sl = ol if headway_target else tr_id
             rows["other"].append(j % M)
             rows["wrap"].append(float(j // M))
-            rows["gaps"].append(float(term.offset))  # signed: H = (x_o - x_s) / offset
-            rows["w"].append(float(term.weight.subs(vals)))
-            rows["on"].append(on)
-            rows["of"].append(of)
-            rows["sn"].append(sn)
-            rows["sf"].append(sf)
+            rows["gaps"].append(float(offset))  # signed: H = (x_o - x_s) / offset
+            rows["w"].append(weight)
+            rows["ol"].append(ol)
+            rows["sl"].append(sl)
             rows["link"].append(links if is_link else -1)
             rows["tau"].append(tau)
             rows["self"].append(headway_target)
             links += int(is_link)
-            extra = config.delay_noise.max_value if (is_link and config.delay_noise) else 0.0
-            max_lag = max(max_lag, tau_r + tau + extra)
+            max_lag = max(max_lag, tau_r + tau + (noise_max if is_link else 0.0))
         start.append(len(rows["other"]))
-    kinds = {"other": np.int64, "on": np.int64, "sn": np.int64, "link": np.int64, "self": np.bool_}
+    kinds = {"other": np.int64, "ol": np.int64, "sl": np.int64, "link": np.int64, "self": np.bool_}
     terms = {k: np.asarray(vv, dtype=kinds.get(k, np.float64)) for k, vv in rows.items()}
     terms["start"] = np.asarray(start, dtype=np.int64)
     nl, fl = split_lag(max_lag, dt)
@@ -112,7 +134,7 @@ def _plan(config: RingConfig) -> _Plan:
     noise_rng = None
     if config.delay_noise is not None and links:
         noise_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
-    return _Plan(config, seed, eq_h, float(eq.speed), x0, v0, terms, split_lag(tau_r, dt),
+    return _Plan(config, seed, eq_h, float(eq.speed), x0, v0, terms, lags, tr_id,
                  links, lag_steps, noise_rng)
 
 
@@ -191,13 +213,17 @@ def _run_group(plans: list[_Plan], backend: Backend, progress: Callable[[float],
     counters[:, 2] = -1
     extremes = np.tile(np.array([np.inf, -np.inf, np.inf]), (B, 1))
     acc = np.zeros((B, M))
+    nlag = max(len(p.lags) for p in plans)
+    DX = np.zeros((B, nlag, M))
+    DV = np.zeros((B, nlag, M))
     args = (dt, K, col("L"), col("a"), col("a_max"), col("a_brake"), col("tau_safe"),
             col("vehicle_length"), col("cap_acceleration", np.bool_), col("emergency_braking", np.bool_),
             col("nonnegative_speed", np.bool_), col("settle_tol"),
-            np.array([p.tr[0] for p in plans], dtype=np.int64),
-            np.array([p.tr[1] for p in plans]), np.stack([p.eq_h for p in plans]),
-            start, tab["other"], tab["wrap"], tab["gaps"], tab["w"], tab["on"], tab["of"],
-            tab["sn"], tab["sf"], tab["link"], tab["tau"],
+            _pad([np.array([n for n, _ in p.lags], dtype=np.int64) for p in plans], 0),
+            _pad([np.array([f for _, f in p.lags]) for p in plans], 0.0),
+            np.array([p.tr_id for p in plans], dtype=np.int64), np.stack([p.eq_h for p in plans]),
+            start, tab["other"], tab["wrap"], tab["gaps"], tab["w"], tab["ol"], tab["sl"],
+            tab["link"], tab["tau"],
             np.array([float(p.config.model.reaction_delay) for p in plans]), tab["self"])
     tic = time.perf_counter()
     g = 0
@@ -208,7 +234,7 @@ def _run_group(plans: list[_Plan], backend: Backend, progress: Callable[[float],
         else:
             noise = np.zeros((B, 1, 1))
         kernel(hx, hv, g, n, g + n == N, *args, noise, has_noise, S, out_x, out_v, 0,
-               prev_brake, prev_coll, counters, extremes, acc)
+               prev_brake, prev_coll, counters, extremes, acc, DX, DV)
         g += n
         if progress is not None:
             progress(g / N)
