@@ -3,6 +3,7 @@
 from .config import DelayNoise, Perturbation, RingConfig
 from .metrics import Summary, headway_spread, ring_headways, settling_time, speed_envelope
 from .result import SimulationResult, load_npz
+from .scenarios import Scenario, evenly_mixed, paper_scenarios, scenario, segregated
 from .ring import simulate, simulate_ensemble
 
 __all__ = [
@@ -10,4 +11,5 @@ __all__ = [
     "Summary", "headway_spread", "ring_headways", "settling_time", "speed_envelope",
     "SimulationResult", "load_npz",
     "simulate", "simulate_ensemble",
+    "Scenario", "evenly_mixed", "paper_scenarios", "scenario", "segregated",
 ]
