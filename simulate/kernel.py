@@ -191,8 +191,7 @@ def _build(f: Callable, jit: bool):
                     out_x[fr, i] = hx[n1, i]
                     out_v[fr, i] = hv[n1, i]
 
-    @pjit
-    def run_batch(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
+    def batch(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
                   cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
                   t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
                   t_link, t_tau, t_tr, t_self, noise, has_noise,
@@ -208,14 +207,17 @@ def _build(f: Callable, jit: bool):
                     save_every, out_x[b], out_v[b], frame0,
                     prev_brake[b], prev_coll[b], counters[b], extremes[b], acc[b], DX[b], DV[b])
 
-    return run_batch
+    # threads over runs; and the same loop compiled without threads (prange acts as range),
+    # for a single run
+    return pjit(batch), njit(batch)
 
 
 _KERNELS: dict[tuple[str, bool], Callable] = {}
 
 
 def make_kernel(base, jit: bool = True):
-    """The batch kernel for a base law (compiled once per law and process when ``jit``).
+    """The batch kernels ``(parallel, serial)`` for a base law (compiled once per law and process
+    when ``jit``).
 
     Parameters
     ----------

@@ -71,11 +71,21 @@ def _canonical(model):
     return model if base is model.base else replace(model, base=base)
 
 
+_CELLS: dict[tuple[int, object], tuple[object, list]] = {}
+
+
 def _cell_terms(model, arrangement) -> list[list[tuple[int, float, float, bool]]]:
     """Numeric ``(offset, weight, delay, is_link)`` of every term of every cell vehicle."""
+    hit = _CELLS.get((id(model), arrangement))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    if len(_CELLS) > 4096:
+        _CELLS.clear()
     vals = model.values
-    return [[(t.offset, float(t.weight.subs(vals)), float(t.delay.subs(vals)), t.delay != sp.S.Zero)
+    out = [[(t.offset, float(t.weight.subs(vals)), float(t.delay.subs(vals)), t.delay != sp.S.Zero)
              for t in law.terms] for law in model.laws(arrangement)]
+    _CELLS[(id(model), arrangement)] = (model, out)
+    return out
 
 
 def _plan(config: RingConfig) -> _Plan:
@@ -183,7 +193,8 @@ def _pad(arrays: list[np.ndarray], fill) -> np.ndarray:
 def _run_group(plans: list[_Plan], backend: Backend, progress: Callable[[float], None] | None):
     cfg0 = plans[0].config
     B, M, N, dt, S = len(plans), cfg0.vehicles, cfg0.steps, cfg0.dt, cfg0.save_every
-    kernel = make_kernel(cfg0.model.base, jit=(backend == "numba"))
+    parallel, serial = make_kernel(cfg0.model.base, jit=(backend == "numba"))
+    kernel = serial if B == 1 else parallel
     K = 1 if max(p.lag_steps for p in plans) == 0 else max(p.lag_steps for p in plans) + 1
     hx = np.empty((B, K, M))
     hv = np.empty((B, K, M))
