@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,10 +14,12 @@ import pytest
 from simulate import load_npz
 
 RINGSIM = [sys.executable, "-m", "simulate.cli"]
+ROOT = Path(__file__).resolve().parents[1]  # this checkout, whatever is installed
 
 
 def run(*args, timeout=120):
-    return subprocess.run([*RINGSIM, *args], capture_output=True, text=True, timeout=timeout)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    return subprocess.run([*RINGSIM, *args], capture_output=True, text=True, timeout=timeout, env=env)
 
 
 def test_default_run_prints_a_summary():
