@@ -1,237 +1,135 @@
-"""The time-stepping kernel: a batch of ring-road runs advanced by the paper's modified Euler scheme.
+"""Compiled time-stepping kernels: the source of :mod:`simulate._kernel_source` around a base law.
 
 The kernel knows nothing about platoons: every vehicle's law arrives as a table of weighted
 headway terms (built by :mod:`simulate.ring` from :meth:`stability.PlatoonModel.laws`) and the
 base law ``f(h, dv, v, a)`` is the shared model's own expression
-(:attr:`stability.CarFollowingModel.scalar`), compiled by numba. The same Python source runs
-uncompiled with ``backend="python"`` (slow; a fallback and a check of the compiled path).
-
-State layout (per run ``b``): ring buffers ``hx[b, K, M]``, ``hv[b, K, M]`` hold positions and
-speeds of the last ``K`` steps; step ``g`` lives in slot ``g % K``. A lag of ``n + frac`` steps
-reads ``(1 - frac) * s[g - n] + frac * s[g - n - 1]`` (linear interpolation between stored
-steps; exact when the lag is a whole number of steps).
+(:attr:`stability.CarFollowingModel.scalar`). For each distinct law the kernel's source and the
+law's source are written together into one module in a cache folder and compiled by numba with
+``cache=True``, so a new process loads the compiled code instead of compiling again (about 3 s
+saved per process). The folder is ``$RINGSIM_CACHE_DIR``, else ``$XDG_CACHE_HOME/platoon-stability``
+(default ``~/.cache/platoon-stability``); if it cannot be written, or the law's source cannot
+stand on its own, the kernel is compiled in memory instead (same code, no cache).
+``backend="python"`` runs the same source uncompiled (slow; a fallback and a check).
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
+import inspect
 import math
+import os
+import sys
+import tempfile
+from pathlib import Path
 from typing import Callable
 
-import numpy as np
+from . import _kernel_source
+from ._kernel_source import LAG_SNAP, split_lag
 
-__all__ = ["split_lag", "make_kernel", "LAG_SNAP"]
+__all__ = ["split_lag", "make_kernel", "LAG_SNAP", "cache_dir"]
 
-#: A lag within this many steps of a whole number of steps is treated as exactly that number.
-LAG_SNAP = 1e-9
+_SOURCE = inspect.getsource(_kernel_source)
 
+_COMPILE = '''
 
-def split_lag(lag: float, dt: float) -> tuple[int, float]:
-    """Split a lag (s) into whole steps ``n`` and a fraction ``frac`` in ``[0, 1)``.
+# ---- compilation (generated) ----
+import numba as _nb
 
-    Examples
-    --------
-    >>> split_lag(0.8, 0.1)
-    (8, 0.0)
-    >>> n, frac = split_lag(0.35, 0.1); n, round(frac, 12)
-    (3, 0.5)
-    """
-    s = lag / dt
-    r = math.floor(s + 0.5)
-    if abs(s - r) < LAG_SNAP:
-        return int(r), 0.0
-    n = math.floor(s)
-    return int(n), s - n
+_opts = dict(cache={cache}, nogil=True, error_model="numpy")
+f = _nb.njit(**_opts)({law_name})
+split = _nb.njit(**_opts)(split_lag)
+lagged = _nb.njit(**_opts)(lagged)
+run_one = _nb.njit(**_opts)(run_one)
+prange = _nb.prange
+batch_parallel = _nb.njit(parallel=True, **_opts)(batch_parallel)
+batch_serial = _nb.njit(**_opts)(batch_serial)
+'''
 
 
-def _build(f: Callable, jit: bool):
-    """Kernel functions around the base law ``f`` (compiled when ``jit``)."""
+def cache_dir() -> Path:
+    """Folder of the generated kernel modules and numba's cache."""
+    env = os.environ.get("RINGSIM_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "platoon-stability"
+
+
+def _law_source(scalar: Callable) -> str | None:
+    """Source of the lambdified law if it is self-contained given ``from math import *``."""
+    try:
+        src = inspect.getsource(scalar)
+    except (OSError, TypeError):
+        return None
+    ns: dict = {}
+    try:
+        exec("from math import *\n" + src, ns)
+        g = ns[scalar.__name__]
+        for args in ((22.0, 0.0, 10.0, 0.6), (3.0, 1.5, 4.0, 1.1), (60.0, -2.0, 25.0, 0.3)):
+            a, b = g(*args), scalar(*args)
+            if not (a == b or (math.isnan(a) and math.isnan(b))):
+                return None
+    except Exception:
+        return None
+    return src
+
+
+def _load_module(path: Path, name: str):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _compiled_cached(base) -> tuple[Callable, Callable] | None:
+    law = _law_source(base.scalar)
+    if law is None:
+        return None
+    import numba
+    import numpy
+
+    text = ("from math import *\n" + _SOURCE + "\n\n# ---- base law (generated) ----\n" + law
+            + _COMPILE.format(cache=True, law_name=base.scalar.__name__))
+    key = hashlib.sha1("\0".join([text, numba.__version__, numpy.__version__]).encode()).hexdigest()[:20]
+    name = f"ringsim_kernel_{key}"
+    if name in sys.modules:
+        mod = sys.modules[name]
+        return mod.batch_parallel, mod.batch_serial
+    folder = cache_dir()
+    path = folder / f"{name}.py"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not path.exists() or path.read_text() != text:
+            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+            os.replace(tmp, path)
+        mod = _load_module(path, name)
+    except OSError:
+        return None
+    return mod.batch_parallel, mod.batch_serial
+
+
+def _in_memory(scalar: Callable, jit: bool) -> tuple[Callable, Callable]:
+    ns: dict = {"__name__": "ringsim_kernel_inline"}
+    exec(compile(_SOURCE, _kernel_source.__file__, "exec"), ns)
+    ns["f"] = scalar
     if jit:
         import numba
 
-        njit = numba.njit(cache=False, nogil=True, error_model="numpy")
-        f = numba.njit(error_model="numpy")(f)
-        prange = numba.prange
-        pjit = numba.njit(parallel=True, cache=False, nogil=True, error_model="numpy")
-    else:
-        def njit(g):
-            return g
-
-        pjit = njit
-        prange = range
-    split = njit(split_lag)
-
-    @njit
-    def lagged(hist, c, K, n, frac, j):
-        s = c - n
-        if s < 0:
-            s += K
-        val = hist[s, j]
-        if frac != 0.0:
-            s1 = s - 1
-            if s1 < 0:
-                s1 += K
-            val = (1.0 - frac) * val + frac * hist[s1, j]
-        return val
-
-    @njit
-    def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
-                cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
-                t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
-                t_link, t_tau, t_tr, t_self, noise, has_noise,
-                save_every, out_x, out_v, frame0,
-                prev_brake, prev_coll, counters, extremes, acc, DX, DV):
-        M = hx.shape[1]
-        nlag = lag_n.shape[0]
-        inv2ab = 1.0 / (2.0 * abs(a_brake))
-        tr_n = lag_n[tr_id]
-        tr_f = lag_f[tr_id]
-        last = nsteps + 1 if final else nsteps
-        for s in range(last):
-            g = g0 + s
-            c = g % K
-            # the delayed states each distinct lag reads (row 0: the current state)
-            for q in range(nlag):
-                s0 = c - lag_n[q]
-                if s0 < 0:
-                    s0 += K
-                fr = lag_f[q]
-                if fr == 0.0:
-                    for i in range(M):
-                        DX[q, i] = hx[s0, i]
-                        DV[q, i] = hv[s0, i]
-                else:
-                    s1 = s0 - 1
-                    if s1 < 0:
-                        s1 += K
-                    for i in range(M):
-                        DX[q, i] = (1.0 - fr) * hx[s0, i] + fr * hx[s1, i]
-                        DV[q, i] = (1.0 - fr) * hv[s0, i] + fr * hv[s1, i]
-            dmin = np.inf
-            dmax = -np.inf
-            vmin = extremes[0]
-            vmax = extremes[1]
-            hmin = extremes[2]
-            for i in range(M):
-                # observation of the current state (safety rule, metrics)
-                xi = DX[0, i]
-                vi = DV[0, i]
-                if i == M - 1:
-                    hi = DX[0, 0] + L - xi
-                    vl = DV[0, 0]
-                else:
-                    hi = DX[0, i + 1] - xi
-                    vl = DV[0, i + 1]
-                dev = hi - eq_h[i]
-                dmin = min(dmin, dev)
-                dmax = max(dmax, dev)
-                vmin = min(vmin, vi)
-                vmax = max(vmax, vi)
-                hmin = min(hmin, hi)
-                coll = hi < length
-                if coll and not prev_coll[i]:
-                    counters[1] += 1
-                prev_coll[i] = coll
-                if s == nsteps:
-                    continue
-                # the car-following law on the delayed state
-                vr = DV[tr_id, i]
-                total = 0.0
-                for k in range(t_start[i], t_start[i + 1]):
-                    jo = t_other[k]
-                    if has_noise and t_link[k] >= 0:
-                        tau = t_tau[k] + noise[s, t_link[k]]
-                        on, of = split(t_tr + tau, dt)
-                        if t_self[k]:
-                            sn, sf = on, of
-                        else:
-                            sn, sf = tr_n, tr_f
-                        xo = lagged(hx, c, K, on, of, jo)
-                        vo = lagged(hv, c, K, on, of, jo)
-                        xs = lagged(hx, c, K, sn, sf, i)
-                        vs = lagged(hv, c, K, sn, sf, i)
-                    else:
-                        ol = t_ol[k]
-                        sl = t_sl[k]
-                        xo = DX[ol, jo]
-                        vo = DV[ol, jo]
-                        xs = DX[sl, i]
-                        vs = DV[sl, i]
-                    gk = t_gaps[k]
-                    total += t_w[k] * f((xo + t_wrap[k] * L - xs) / gk, (vo - vs) / gk, vr, a)
-                braking = False
-                if brake_on:
-                    dvp = max(vi - vl, 0.0)
-                    braking = hi < dvp * dvp * inv2ab + tau_safe * dvp + length
-                if braking:
-                    total = a_brake
-                    if not prev_brake[i]:
-                        counters[0] += 1
-                elif cap_on and total > a_max:
-                    total = a_max
-                prev_brake[i] = braking
-                acc[i] = total
-            extremes[0] = vmin
-            extremes[1] = vmax
-            extremes[2] = hmin
-            if not (dmax - dmin < settle_tol):
-                counters[2] = g
-            if s == nsteps:
-                break
-            n1 = (g + 1) % K
-            for i in range(M):
-                vo = DV[0, i]
-                vn = vo + acc[i] * dt
-                if nonneg_on and vn < 0.0:
-                    vn = 0.0
-                hv[n1, i] = vn
-                hx[n1, i] = DX[0, i] + 0.5 * (vo + vn) * dt
-            if save_every > 0 and (g + 1) % save_every == 0:
-                fr = (g + 1) // save_every - frame0
-                for i in range(M):
-                    out_x[fr, i] = hx[n1, i]
-                    out_v[fr, i] = hv[n1, i]
-
-    def batch(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
-                  cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
-                  t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
-                  t_link, t_tau, t_tr, t_self, noise, has_noise,
-                  save_every, out_x, out_v, frame0,
-                  prev_brake, prev_coll, counters, extremes, acc, DX, DV):
-        B = hx.shape[0]
-        for b in prange(B):
-            run_one(hx[b], hv[b], g0, nsteps, final, dt, K, L[b], a[b], a_max[b], a_brake[b],
-                    tau_safe[b], length[b], cap_on[b], brake_on[b], nonneg_on[b], settle_tol[b],
-                    lag_n[b], lag_f[b], tr_id[b], eq_h[b],
-                    t_start[b], t_other[b], t_wrap[b], t_gaps[b], t_w[b], t_ol[b], t_sl[b],
-                    t_link[b], t_tau[b], t_tr[b], t_self[b], noise[b], has_noise,
-                    save_every, out_x[b], out_v[b], frame0,
-                    prev_brake[b], prev_coll[b], counters[b], extremes[b], acc[b], DX[b], DV[b])
-
-    # threads over runs; and the same loop compiled without threads (prange acts as range),
-    # for a single run
-    return pjit(batch), njit(batch)
+        opts = dict(cache=False, nogil=True, error_model="numpy")
+        ns["f"] = numba.njit(**opts)(scalar)
+        for fn in ("lagged", "run_one", "batch_serial"):
+            ns[fn] = numba.njit(**opts)(ns[fn])
+        ns["split"] = numba.njit(**opts)(ns["split_lag"])
+        ns["prange"] = numba.prange
+        ns["batch_parallel"] = numba.njit(parallel=True, **opts)(ns["batch_parallel"])
+    return ns["batch_parallel"], ns["batch_serial"]
 
 
-_KERNELS: dict[tuple[str, bool], Callable] = {}
-
-
-def make_kernel(base, jit: bool = True):
-    """The batch kernels ``(parallel, serial)`` for a base law (compiled once per law and process
-    when ``jit``).
-
-    Parameters
-    ----------
-    base : stability.CarFollowingModel
-        Its :attr:`~stability.CarFollowingModel.scalar` function is the law evaluated.
-    jit : bool
-        Compile with numba (``True``) or run the same source as plain Python.
-    """
-    key = (sp_key(base), bool(jit))
-    if key not in _KERNELS:
-        _KERNELS[key] = _build(base.scalar, bool(jit))
-    return _KERNELS[key]
-
-
+_KERNELS: dict[tuple[str, bool], tuple[Callable, Callable]] = {}
 _KEYS: dict[int, tuple[object, str]] = {}
 
 
@@ -241,3 +139,20 @@ def sp_key(base) -> str:
     if hit is None or hit[0] is not base:
         hit = _KEYS[id(base)] = (base, repr(base.law))
     return hit[1]
+
+
+def make_kernel(base, jit: bool = True) -> tuple[Callable, Callable]:
+    """The batch kernels ``(parallel, serial)`` for a base law.
+
+    Parameters
+    ----------
+    base : stability.CarFollowingModel
+        Its :attr:`~stability.CarFollowingModel.scalar` function is the law evaluated.
+    jit : bool
+        Compile with numba (cached on disk when possible), or run the source as plain Python.
+    """
+    key = (sp_key(base), bool(jit))
+    if key not in _KERNELS:
+        kernels = _compiled_cached(base) if jit else None
+        _KERNELS[key] = kernels if kernels is not None else _in_memory(base.scalar, jit)
+    return _KERNELS[key]

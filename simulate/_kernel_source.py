@@ -1,0 +1,212 @@
+"""Source of the time-stepping kernel (plain Python; see :mod:`simulate.kernel`).
+
+This file is the single definition of the kernel. :mod:`simulate.kernel` executes its text
+with the base law bound to ``f``: as plain Python (``backend="python"``), or with every
+function compiled by numba (written to a cache module beside the law's source, so that the
+compiled code is cached across processes).
+
+State layout (per run ``b``): ring buffers ``hx[K, M]``, ``hv[K, M]`` hold positions and speeds
+of the last ``K`` steps; step ``g`` lives in slot ``g % K``. A lag of ``n + frac`` steps reads
+``(1 - frac) * s[g - n] + frac * s[g - n - 1]`` (linear interpolation between stored steps; exact
+when the lag is a whole number of steps). Every step: the delayed state of each distinct lag
+(row 0: the current state) -> observation (metrics, safety rule) and the car-following law for
+every vehicle -> the modified Euler update.
+"""
+
+import math
+
+import numpy as np
+
+__all__ = ["LAG_SNAP", "split_lag"]
+
+#: A lag within this many steps of a whole number of steps is treated as exactly that number.
+LAG_SNAP = 1e-9
+
+#: Bound by the executing namespace: the base law f(h, dv, v, a), the compiled split_lag, prange.
+f = None
+prange = range
+
+
+def split_lag(lag, dt):
+    """Split a lag (s) into whole steps ``n`` and a fraction ``frac`` in ``[0, 1)``.
+
+    Examples
+    --------
+    >>> split_lag(0.8, 0.1)
+    (8, 0.0)
+    >>> n, frac = split_lag(0.35, 0.1); n, round(frac, 12)
+    (3, 0.5)
+    """
+    s = lag / dt
+    r = math.floor(s + 0.5)
+    if abs(s - r) < LAG_SNAP:
+        return int(r), 0.0
+    n = math.floor(s)
+    return int(n), s - n
+
+
+split = split_lag
+
+
+def lagged(hist, c, K, n, frac, j):
+    s = c - n
+    if s < 0:
+        s += K
+    val = hist[s, j]
+    if frac != 0.0:
+        s1 = s - 1
+        if s1 < 0:
+            s1 += K
+        val = (1.0 - frac) * val + frac * hist[s1, j]
+    return val
+
+def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
+            cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
+            t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
+            t_link, t_tau, t_tr, t_self, noise, has_noise,
+            save_every, out_x, out_v, frame0,
+            prev_brake, prev_coll, counters, extremes, acc, DX, DV):
+    M = hx.shape[1]
+    nlag = lag_n.shape[0]
+    inv2ab = 1.0 / (2.0 * abs(a_brake))
+    tr_n = lag_n[tr_id]
+    tr_f = lag_f[tr_id]
+    last = nsteps + 1 if final else nsteps
+    for s in range(last):
+        g = g0 + s
+        c = g % K
+        # the delayed states each distinct lag reads (row 0: the current state)
+        for q in range(nlag):
+            s0 = c - lag_n[q]
+            if s0 < 0:
+                s0 += K
+            fr = lag_f[q]
+            if fr == 0.0:
+                for i in range(M):
+                    DX[q, i] = hx[s0, i]
+                    DV[q, i] = hv[s0, i]
+            else:
+                s1 = s0 - 1
+                if s1 < 0:
+                    s1 += K
+                for i in range(M):
+                    DX[q, i] = (1.0 - fr) * hx[s0, i] + fr * hx[s1, i]
+                    DV[q, i] = (1.0 - fr) * hv[s0, i] + fr * hv[s1, i]
+        dmin = np.inf
+        dmax = -np.inf
+        vmin = extremes[0]
+        vmax = extremes[1]
+        hmin = extremes[2]
+        for i in range(M):
+            # observation of the current state (safety rule, metrics)
+            xi = DX[0, i]
+            vi = DV[0, i]
+            if i == M - 1:
+                hi = DX[0, 0] + L - xi
+                vl = DV[0, 0]
+            else:
+                hi = DX[0, i + 1] - xi
+                vl = DV[0, i + 1]
+            dev = hi - eq_h[i]
+            dmin = min(dmin, dev)
+            dmax = max(dmax, dev)
+            vmin = min(vmin, vi)
+            vmax = max(vmax, vi)
+            hmin = min(hmin, hi)
+            coll = hi < length
+            if coll and not prev_coll[i]:
+                counters[1] += 1
+            prev_coll[i] = coll
+            if s == nsteps:
+                continue
+            # the car-following law on the delayed state
+            vr = DV[tr_id, i]
+            total = 0.0
+            for k in range(t_start[i], t_start[i + 1]):
+                jo = t_other[k]
+                if has_noise and t_link[k] >= 0:
+                    tau = t_tau[k] + noise[s, t_link[k]]
+                    on, of = split(t_tr + tau, dt)
+                    if t_self[k]:
+                        sn, sf = on, of
+                    else:
+                        sn, sf = tr_n, tr_f
+                    xo = lagged(hx, c, K, on, of, jo)
+                    vo = lagged(hv, c, K, on, of, jo)
+                    xs = lagged(hx, c, K, sn, sf, i)
+                    vs = lagged(hv, c, K, sn, sf, i)
+                else:
+                    ol = t_ol[k]
+                    sl = t_sl[k]
+                    xo = DX[ol, jo]
+                    vo = DV[ol, jo]
+                    xs = DX[sl, i]
+                    vs = DV[sl, i]
+                gk = t_gaps[k]
+                total += t_w[k] * f((xo + t_wrap[k] * L - xs) / gk, (vo - vs) / gk, vr, a)
+            braking = False
+            if brake_on:
+                dvp = max(vi - vl, 0.0)
+                braking = hi < dvp * dvp * inv2ab + tau_safe * dvp + length
+            if braking:
+                total = a_brake
+                if not prev_brake[i]:
+                    counters[0] += 1
+            elif cap_on and total > a_max:
+                total = a_max
+            prev_brake[i] = braking
+            acc[i] = total
+        extremes[0] = vmin
+        extremes[1] = vmax
+        extremes[2] = hmin
+        if not (dmax - dmin < settle_tol):
+            counters[2] = g
+        if s == nsteps:
+            break
+        n1 = (g + 1) % K
+        for i in range(M):
+            vo = DV[0, i]
+            vn = vo + acc[i] * dt
+            if nonneg_on and vn < 0.0:
+                vn = 0.0
+            hv[n1, i] = vn
+            hx[n1, i] = DX[0, i] + 0.5 * (vo + vn) * dt
+        if save_every > 0 and (g + 1) % save_every == 0:
+            fr = (g + 1) // save_every - frame0
+            for i in range(M):
+                out_x[fr, i] = hx[n1, i]
+                out_v[fr, i] = hv[n1, i]
+
+
+def batch_parallel(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
+        cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
+        t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
+        t_link, t_tau, t_tr, t_self, noise, has_noise,
+        save_every, out_x, out_v, frame0,
+        prev_brake, prev_coll, counters, extremes, acc, DX, DV):
+    B = hx.shape[0]
+    for b in prange(B):
+        run_one(hx[b], hv[b], g0, nsteps, final, dt, K, L[b], a[b], a_max[b], a_brake[b],
+                tau_safe[b], length[b], cap_on[b], brake_on[b], nonneg_on[b], settle_tol[b],
+                lag_n[b], lag_f[b], tr_id[b], eq_h[b],
+                t_start[b], t_other[b], t_wrap[b], t_gaps[b], t_w[b], t_ol[b], t_sl[b],
+                t_link[b], t_tau[b], t_tr[b], t_self[b], noise[b], has_noise,
+                save_every, out_x[b], out_v[b], frame0,
+                prev_brake[b], prev_coll[b], counters[b], extremes[b], acc[b], DX[b], DV[b])
+
+
+def batch_serial(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
+        cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
+        t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
+        t_link, t_tau, t_tr, t_self, noise, has_noise,
+        save_every, out_x, out_v, frame0,
+        prev_brake, prev_coll, counters, extremes, acc, DX, DV):
+    B = hx.shape[0]
+    for b in range(B):
+        run_one(hx[b], hv[b], g0, nsteps, final, dt, K, L[b], a[b], a_max[b], a_brake[b],
+                tau_safe[b], length[b], cap_on[b], brake_on[b], nonneg_on[b], settle_tol[b],
+                lag_n[b], lag_f[b], tr_id[b], eq_h[b],
+                t_start[b], t_other[b], t_wrap[b], t_gaps[b], t_w[b], t_ol[b], t_sl[b],
+                t_link[b], t_tau[b], t_tr[b], t_self[b], noise[b], has_noise,
+                save_every, out_x[b], out_v[b], frame0,
+                prev_brake[b], prev_coll[b], counters[b], extremes[b], acc[b], DX[b], DV[b])
