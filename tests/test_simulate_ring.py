@@ -15,7 +15,17 @@ import pytest
 
 from simulate import DelayNoise, Perturbation, RingConfig, simulate, simulate_ensemble
 from simulate.metrics import headway_spread, ring_headways, settling_time
-from stability import Arrangement, PlatoonModel, equilibrium, parse_arrangement
+from stability import (Arrangement, CarFollowingModel, CosineOVF, PlatoonModel, TanhOVF,
+                       equilibrium, ovm, parse_arrangement)
+from stability.symbols import a as a_sym
+from stability.symbols import dv as dv_sym
+from stability.symbols import h as h_sym
+from stability.symbols import v as v_sym
+
+#: A base law with a relative-speed term (full velocity difference model), to check the sign
+#: and gap scaling of ``DV`` on every kind of term.
+FVDM = CarFollowingModel(a_sym * (CosineOVF().expression - v_sym) + 0.4 * dv_sym, name="FVDM")
+assert h_sym in FVDM.law.free_symbols
 
 
 # --------------------------------------------------------------------------------------------
@@ -123,6 +133,11 @@ MODELS = {
     "reaction": (PlatoonModel("front", delay=0.3, reaction_delay=0.25), Arrangement.uniform(2)),
     "mixed-twoway": (PlatoonModel("twoway", delay=0.4), parse_arrangement("6,1,1,2")),
     "segregated": (PlatoonModel("none"), parse_arrangement("6x15,1x30")),
+    "connected-single-cavs": (PlatoonModel("twoway", delay=0.2), parse_arrangement("1c")),
+    "tanh-ovf": (PlatoonModel("front", base=ovm(TanhOVF())), Arrangement.uniform(3)),
+    "fvdm-twoway": (PlatoonModel("twoway", base=FVDM, delay=0.3, delay_bwd=0.5), parse_arrangement("4,1,3")),
+    "fvdm-remote": (PlatoonModel("twoway", base=FVDM, delay=0.4, delay_target="remote",
+                                 reaction_delay=0.15), Arrangement.uniform(4)),
 }
 
 
@@ -342,3 +357,32 @@ def test_bad_configurations_raise(changes, match):
 def test_negative_delay_is_rejected_by_the_model():
     with pytest.raises(ValueError, match=">= 0"):
         PlatoonModel("twoway", delay=-0.1)
+
+
+# --------------------------------------------------------------------------------------------
+# property: any arrangement, any connection
+# --------------------------------------------------------------------------------------------
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    sizes=st.lists(st.integers(1, 6), min_size=1, max_size=5),
+    connection=st.sampled_from(["ovm", "none", "front", "twoway"]),
+    delay=st.sampled_from([0.0, 0.3, 0.45]),
+    target=st.sampled_from(["headway", "remote"]),
+    cells=st.integers(1, 4),
+)
+def test_any_arrangement_matches_reference_and_keeps_equilibrium(sizes, connection, delay, target, cells):
+    arr = parse_arrangement(",".join(map(str, sizes)))
+    M = arr.size * cells
+    if M < 2:
+        cells, M = 2, 2 * arr.size
+    model = PlatoonModel(connection, delay=delay, delay_target=target)
+    cfg = RingConfig(model, arr, vehicles=M, L=22.0 * M, T=5.0, save_interval=0.1, seed=1)
+    res = simulate(cfg)
+    xs, vs, _ = reference_run(cfg, res.x[0], res.v[0])
+    np.testing.assert_allclose(res.x, xs, rtol=0, atol=1e-9)
+    still = simulate(cfg.replace(perturbation=Perturbation(0.0, 0.0)))
+    assert np.abs(still.headway - still.eq_headway).max() < 1e-9
