@@ -84,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--settle-tol", type=float, default=0.1, help="headway spread tolerance for 'settled', m [0.1]")
     g.add_argument("--out", help="write trajectories and parameters to this .npz file")
     g.add_argument("--plot", metavar="PREFIX", help="write PREFIX-headways, PREFIX-speeds, PREFIX-spacetime figures")
+    g.add_argument("--plot-every", type=int, default=6, help="headway figure: every K-th vehicle [6]")
     g.add_argument("--plot-format", default="png", choices=("png", "pdf", "svg"), help="figure format [png]")
     g.add_argument("--format", choices=("text", "json"), default="text", help="summary format [text]")
     g.add_argument("--no-progress", action="store_true", help="no progress line")
@@ -157,6 +158,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ringsim``; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.plot_every < 1:
+        print("ringsim: error: --plot-every must be >= 1", file=sys.stderr)
+        return 2
     if args.list_scenarios:
         from .scenarios import paper_scenarios
 
@@ -186,7 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.plot:
             from .plot import save_figures
 
-            save_figures(result, args.plot, args.plot_format)
+            save_figures(result, args.plot, args.plot_format, every=args.plot_every)
     except OSError as exc:
         print(f"ringsim: error: cannot write output: {exc}", file=sys.stderr)
         return 2

@@ -105,8 +105,9 @@ def plot_summary(result: SimulationResult):
     return fig
 
 
-def save_figures(result: SimulationResult, prefix: str | Path, fmt: str = "png") -> list[Path]:
-    """Write ``PREFIX-headways.FMT``, ``PREFIX-speeds.FMT`` and ``PREFIX-spacetime.FMT``."""
+def save_figures(result: SimulationResult, prefix: str | Path, fmt: str = "png", every: int = 6) -> list[Path]:
+    """Write ``PREFIX-headways.FMT`` (every ``every``-th vehicle), ``PREFIX-speeds.FMT`` and
+    ``PREFIX-spacetime.FMT``."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -116,7 +117,9 @@ def save_figures(result: SimulationResult, prefix: str | Path, fmt: str = "png")
     if prefix.parent and not prefix.parent.exists():
         prefix.parent.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name, fn in (("headways", plot_headways), ("speeds", plot_speed_range), ("spacetime", plot_space_time)):
+    panels = (("headways", lambda r, ax: plot_headways(r, ax, every=every)),
+              ("speeds", plot_speed_range), ("spacetime", plot_space_time))
+    for name, fn in panels:
         fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
         fn(result, ax)
         path = prefix.with_name(f"{prefix.name}-{name}.{fmt}")

@@ -288,6 +288,8 @@ def simulate_ensemble(
     Runs sharing the base law, vehicle count, ``T``, ``dt`` and save interval form one batch
     (parallel over runs); arrangements, connections, delays, seeds and every other parameter
     may differ within a batch. Each result equals that of :func:`simulate` on its own.
+    Stored frames cost ``16 * vehicles`` bytes per frame and run: for large ensembles use
+    ``save_interval=None`` (metrics and final state only) or a coarse interval.
 
     Parameters
     ----------
