@@ -56,6 +56,15 @@ def best(fn, reps: int) -> float:
     return min(times)
 
 
+def best_cpu(fn, reps: int) -> float:
+    times = []
+    for _ in range(reps):
+        t = time.thread_time()
+        fn()
+        times.append(time.thread_time() - t)
+    return min(times)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions and a 64-run ensemble")
@@ -77,10 +86,14 @@ def main() -> None:
     t_np = best(lambda: numpy_baseline(paper, res.x[0], res.v[0]), 1 if args.quick else 2)
     t_eng = best(lambda: simulate(paper), reps)
     t_kernel = min(simulate(paper).elapsed for _ in range(reps))
+    t_cpu = best_cpu(lambda: simulate(paper), reps)
+    t_np_cpu = best_cpu(lambda: numpy_baseline(paper, res.x[0], res.v[0]), 1)
     print("\n1. paper's run (120 vehicles, 40,000 steps, no delay)")
     print(f"   NumPy baseline        {t_np:8.3f} s")
     print(f"   engine (whole call)   {t_eng:8.3f} s   speed-up {t_np / t_eng:6.1f}x")
     print(f"   engine (time loop)    {t_kernel:8.3f} s   speed-up {t_np / t_kernel:6.1f}x")
+    print(f"   CPU time of this thread: baseline {t_np_cpu:.3f} s, engine {t_cpu:.3f} s, "
+          f"speed-up {t_np_cpu / t_cpu:.1f}x (less sensitive to other load)")
 
     print("\n2. constant delay (two-way, platoons of 4)")
     tw = RingConfig(PlatoonModel("twoway"), Arrangement.uniform(4))
@@ -94,11 +107,14 @@ def main() -> None:
 
     print(f"\n3. ensemble of {B} paper runs (seeds 0..{B - 1}), no stored trajectories")
     cfgs = [paper.replace(seed=s, save_interval=None) for s in range(B)]
+    p0 = time.process_time()
     t_ens = best(lambda: simulate_ensemble(cfgs), 1 if args.quick else 2)
+    cpu = (time.process_time() - p0) / (1 if args.quick else 2)
     vs = B * paper.vehicles * paper.steps
     print(f"   time                  {t_ens:8.3f} s")
     print(f"   throughput            {vs / t_ens / 1e6:8.1f} million vehicle-steps/s "
           f"({t_ens / B * 1e3:.1f} ms per run)")
+    print(f"   CPU time used         {cpu:8.3f} s   ({cpu / t_ens:.2f} cores busy on average)")
     print(f"\nload average at end: {os.getloadavg()[0]:.2f}")
 
 

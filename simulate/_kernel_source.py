@@ -72,6 +72,9 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
     tr_n = lag_n[tr_id]
     tr_f = lag_f[tr_id]
     last = nsteps + 1 if final else nsteps
+    n_brake = counters[0]
+    n_coll = counters[1]
+    last_bad = counters[2]
     for s in range(last):
         g = g0 + s
         c = g % K
@@ -115,7 +118,7 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
             hmin = min(hmin, hi)
             coll = hi < length
             if coll and not prev_coll[i]:
-                counters[1] += 1
+                n_coll += 1
             prev_coll[i] = coll
             if s == nsteps:
                 continue
@@ -151,7 +154,7 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
             if braking:
                 total = a_brake
                 if not prev_brake[i]:
-                    counters[0] += 1
+                    n_brake += 1
             elif cap_on and total > a_max:
                 total = a_max
             prev_brake[i] = braking
@@ -160,7 +163,7 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
         extremes[1] = vmax
         extremes[2] = hmin
         if not (dmax - dmin < settle_tol):
-            counters[2] = g
+            last_bad = g
         if s == nsteps:
             break
         n1 = (g + 1) % K
@@ -176,6 +179,9 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
             for i in range(M):
                 out_x[fr, i] = hx[n1, i]
                 out_v[fr, i] = hv[n1, i]
+    counters[0] = n_brake
+    counters[1] = n_coll
+    counters[2] = last_bad
 
 
 def batch_parallel(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
