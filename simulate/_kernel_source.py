@@ -75,6 +75,8 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
     n_brake = counters[0]
     n_coll = counters[1]
     last_bad = counters[2]
+    hw = np.empty(M)
+    vlead = np.empty(M)
     for s in range(last):
         g = g0 + s
         c = g % K
@@ -95,21 +97,20 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
                 for i in range(M):
                     DX[q, i] = (1.0 - fr) * hx[s0, i] + fr * hx[s1, i]
                     DV[q, i] = (1.0 - fr) * hv[s0, i] + fr * hv[s1, i]
+        # observation of the current state (metrics; headways for the safety rule)
+        for i in range(M - 1):
+            hw[i] = DX[0, i + 1] - DX[0, i]
+            vlead[i] = DV[0, i + 1]
+        hw[M - 1] = DX[0, 0] + L - DX[0, M - 1]
+        vlead[M - 1] = DV[0, 0]
         dmin = np.inf
         dmax = -np.inf
         vmin = extremes[0]
         vmax = extremes[1]
         hmin = extremes[2]
         for i in range(M):
-            # observation of the current state (safety rule, metrics)
-            xi = DX[0, i]
+            hi = hw[i]
             vi = DV[0, i]
-            if i == M - 1:
-                hi = DX[0, 0] + L - xi
-                vl = DV[0, 0]
-            else:
-                hi = DX[0, i + 1] - xi
-                vl = DV[0, i + 1]
             dev = hi - eq_h[i]
             dmin = min(dmin, dev)
             dmax = max(dmax, dev)
@@ -117,11 +118,19 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
             vmax = max(vmax, vi)
             hmin = min(hmin, hi)
             coll = hi < length
-            if coll and not prev_coll[i]:
-                n_coll += 1
+            n_coll += coll and not prev_coll[i]
             prev_coll[i] = coll
-            if s == nsteps:
-                continue
+        extremes[0] = vmin
+        extremes[1] = vmax
+        extremes[2] = hmin
+        if not (dmax - dmin < settle_tol):
+            last_bad = g
+        if s == nsteps:
+            break
+        for i in range(M):
+            hi = hw[i]
+            vi = DV[0, i]
+            vl = vlead[i]
             # the car-following law on the delayed state
             vr = DV[tr_id, i]
             total = 0.0
@@ -159,13 +168,6 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
                 total = a_max
             prev_brake[i] = braking
             acc[i] = total
-        extremes[0] = vmin
-        extremes[1] = vmax
-        extremes[2] = hmin
-        if not (dmax - dmin < settle_tol):
-            last_bad = g
-        if s == nsteps:
-            break
         n1 = (g + 1) % K
         for i in range(M):
             vo = DV[0, i]

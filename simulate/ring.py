@@ -136,9 +136,9 @@ def _plan(config: RingConfig) -> _Plan:
             links += int(is_link)
             max_lag = max(max_lag, tau_r + tau + (noise_max if is_link else 0.0))
         start.append(len(rows["other"]))
-    kinds = {"other": np.int64, "ol": np.int64, "sl": np.int64, "link": np.int64, "self": np.bool_}
+    kinds = {"other": np.uint64, "ol": np.uint64, "sl": np.uint64, "link": np.int64, "self": np.bool_}
     terms = {k: np.asarray(vv, dtype=kinds.get(k, np.float64)) for k, vv in rows.items()}
-    terms["start"] = np.asarray(start, dtype=np.int64)
+    terms["start"] = np.asarray(start, dtype=np.uint64)
     nl, fl = split_lag(max_lag, dt)
     lag_steps = nl + (1 if fl > 0 else 0)
     noise_rng = None
