@@ -49,6 +49,7 @@ split = split_lag
 
 
 def lagged(hist, c, K, n, frac, j):
+    """Vehicle ``j``'s entry of ``hist`` (positions or speeds) ``n + frac`` steps before slot ``c``."""
     s = c - n
     if s < 0:
         s += K
@@ -60,12 +61,19 @@ def lagged(hist, c, K, n, frac, j):
         val = (1.0 - frac) * val + frac * hist[s1, j]
     return val
 
+
 def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
             cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
             t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
             t_link, t_tau, t_tr, t_self, noise, has_noise,
             save_every, out_x, out_v, frame0,
             prev_brake, prev_coll, counters, extremes, acc, DX, DV):
+    """Advance one run by ``nsteps`` steps from global step ``g0`` (``final``: also observe the
+    last state). Term ``k`` of vehicle ``i`` (``t_start[i] <= k < t_start[i+1]``) reads vehicle
+    ``t_other[k]`` (``+ t_wrap[k] L``) at lag ``t_ol[k]`` and itself at lag ``t_sl[k]`` (indices
+    into the lag table ``lag_n, lag_f``), over ``t_gaps[k]`` signed gaps, with weight ``t_w[k]``.
+    ``counters`` = (braking onsets, collision onsets, last unsettled step); ``extremes`` = (min
+    speed, max speed, min headway)."""
     M = hx.shape[1]
     nlag = lag_n.shape[0]
     inv2ab = 1.0 / (2.0 * abs(a_brake))
