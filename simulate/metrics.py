@@ -12,7 +12,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Summary", "ring_headways", "headway_spread", "settling_time", "speed_envelope"]
+__all__ = ["Summary", "summary_table", "ring_headways", "headway_spread", "settling_time",
+           "speed_envelope"]
 
 
 @dataclass(frozen=True)
@@ -101,3 +102,23 @@ def speed_envelope(v) -> tuple[np.ndarray, np.ndarray]:
     """Minimum and maximum speed over vehicles (last axis) at each stored time."""
     v = np.asarray(v, float)
     return v.min(axis=-1), v.max(axis=-1)
+
+
+def summary_table(results) -> dict[str, np.ndarray]:
+    """The metrics of many runs as one array per metric (``settling_time``: ``nan`` if unsettled).
+
+    Examples
+    --------
+    >>> s = Summary(True, 12.5, 0.01, 0.02, 8.0, 12.0, 17.0, 4, 0, True)
+    >>> summary_table([s, s])["settling_time"].tolist()
+    [12.5, 12.5]
+    """
+    rows = [getattr(r, "metrics", r) for r in results]
+    out: dict[str, np.ndarray] = {}
+    for name in Summary.__dataclass_fields__:
+        vals = [getattr(m, name) for m in rows]
+        if name == "settling_time":
+            out[name] = np.array([np.nan if x is None else x for x in vals], dtype=float)
+        else:
+            out[name] = np.array(vals)
+    return out

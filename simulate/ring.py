@@ -20,6 +20,7 @@ the batch, so per-run results are identical to separate runs.
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, replace
 from typing import Callable, Literal, Sequence
@@ -34,7 +35,7 @@ from .kernel import make_kernel, sp_key, split_lag
 from .metrics import Summary, ring_headways
 from .result import SimulationResult
 
-__all__ = ["simulate", "simulate_ensemble", "CHUNK_STEPS"]
+__all__ = ["simulate", "simulate_ensemble", "grid", "CHUNK_STEPS"]
 
 #: Steps advanced per kernel call (progress and delay-noise blocks); fixed, so results never
 #: depend on how a run is split.
@@ -345,3 +346,25 @@ def simulate(
     ((21, 120), 0)
     """
     return simulate_ensemble([config or RingConfig()], backend=backend, progress=progress)[0]
+
+
+def grid(base: RingConfig, **values: Sequence) -> list[RingConfig]:
+    """Every combination of the given field values (a parameter sweep), as configurations.
+
+    Parameters
+    ----------
+    base : RingConfig
+        Fields not swept.
+    **values : sequences
+        Field name to the values it takes, e.g. ``seed=range(100), a=[0.5, 0.6]``. The last
+        field varies fastest.
+
+    Examples
+    --------
+    >>> cfgs = grid(RingConfig(T=10.0), a=[0.5, 0.6], seed=range(3))
+    >>> len(cfgs), [(c.a, c.seed) for c in cfgs[:4]]
+    (6, [(0.5, 0), (0.5, 1), (0.5, 2), (0.6, 0)])
+    """
+    names = list(values)
+    return [base.replace(**dict(zip(names, combo)))
+            for combo in itertools.product(*(list(values[n]) for n in names))]

@@ -29,3 +29,13 @@ def test_speed_envelope_and_summary_json():
     s = Summary(False, None, 1.0, 2.0, 0.0, 20.0, float("nan"), 3, 0, False)
     d = s.to_dict()
     assert d["min_headway"] is None and d["settling_time"] is None and d["braking_events"] == 3
+
+
+def test_summary_table_of_a_sweep():
+    from simulate import RingConfig, grid, simulate_ensemble, summary_table
+
+    runs = simulate_ensemble(grid(RingConfig(T=20.0, save_interval=None), seed=range(4)))
+    table = summary_table(runs)
+    assert table["min_speed"].shape == (4,) and table["settled"].dtype == bool
+    assert len(set(table["min_speed"].tolist())) == 4  # different seeds, different runs
+    np.testing.assert_array_equal(table["collisions"], [r.metrics.collisions for r in runs])
