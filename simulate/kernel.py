@@ -1,0 +1,158 @@
+"""Compiled time-stepping kernels: the source of :mod:`simulate._kernel_source` around a base law.
+
+The kernel knows nothing about platoons: every vehicle's law arrives as a table of weighted
+headway terms (built by :mod:`simulate.ring` from :meth:`stability.PlatoonModel.laws`) and the
+base law ``f(h, dv, v, a)`` is the shared model's own expression
+(:attr:`stability.CarFollowingModel.scalar`). For each distinct law the kernel's source and the
+law's source are written together into one module in a cache folder and compiled by numba with
+``cache=True``, so a new process loads the compiled code instead of compiling again (about 3 s
+saved per process). The folder is ``$RINGSIM_CACHE_DIR``, else ``$XDG_CACHE_HOME/platoon-stability``
+(default ``~/.cache/platoon-stability``); if it cannot be written, or the law's source cannot
+stand on its own, the kernel is compiled in memory instead (same code, no cache).
+``backend="python"`` runs the same source uncompiled (slow; a fallback and a check).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import inspect
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+from . import _kernel_source
+from ._kernel_source import LAG_SNAP, split_lag
+
+__all__ = ["split_lag", "make_kernel", "LAG_SNAP", "cache_dir"]
+
+_SOURCE = inspect.getsource(_kernel_source)
+
+_COMPILE = '''
+
+# ---- compilation (generated) ----
+import numba as _nb
+
+_opts = dict(cache={cache}, nogil=True, error_model="numpy")
+f = _nb.njit(**_opts)({law_name})
+split = _nb.njit(**_opts)(split_lag)
+lagged = _nb.njit(**_opts)(lagged)
+run_one = _nb.njit(**_opts)(run_one)
+prange = _nb.prange
+batch_parallel = _nb.njit(parallel=True, **_opts)(batch_parallel)
+batch_serial = _nb.njit(**_opts)(batch_serial)
+'''
+
+
+def cache_dir() -> Path:
+    """Folder of the generated kernel modules and numba's cache."""
+    env = os.environ.get("RINGSIM_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "platoon-stability"
+
+
+def _law_source(scalar: Callable) -> str | None:
+    """Source of the lambdified law if it is self-contained given ``from math import *``."""
+    try:
+        src = inspect.getsource(scalar)
+    except (OSError, TypeError):
+        return None
+    ns: dict = {}
+    try:
+        exec("from math import *\n" + src, ns)
+        g = ns[scalar.__name__]
+        for args in ((22.0, 0.0, 10.0, 0.6), (3.0, 1.5, 4.0, 1.1), (60.0, -2.0, 25.0, 0.3)):
+            a, b = g(*args), scalar(*args)
+            if not (a == b or (math.isnan(a) and math.isnan(b))):
+                return None
+    except Exception:
+        return None
+    return src
+
+
+def _load_module(path: Path, name: str):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _compiled_cached(base) -> tuple[Callable, Callable] | None:
+    law = _law_source(base.scalar)
+    if law is None:
+        return None
+    import numba
+    import numpy
+
+    text = ("from math import *\n" + _SOURCE + "\n\n# ---- base law (generated) ----\n" + law
+            + _COMPILE.format(cache=True, law_name=base.scalar.__name__))
+    key = hashlib.sha1("\0".join([text, numba.__version__, numpy.__version__]).encode()).hexdigest()[:20]
+    name = f"ringsim_kernel_{key}"
+    if name in sys.modules:
+        mod = sys.modules[name]
+        return mod.batch_parallel, mod.batch_serial
+    folder = cache_dir()
+    path = folder / f"{name}.py"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not path.exists() or path.read_text() != text:
+            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+            os.replace(tmp, path)
+        mod = _load_module(path, name)
+    except OSError:
+        return None
+    return mod.batch_parallel, mod.batch_serial
+
+
+def _in_memory(scalar: Callable, jit: bool) -> tuple[Callable, Callable]:
+    ns: dict = {"__name__": "ringsim_kernel_inline"}
+    exec(compile(_SOURCE, _kernel_source.__file__, "exec"), ns)
+    ns["f"] = scalar
+    if jit:
+        import numba
+
+        opts = dict(cache=False, nogil=True, error_model="numpy")
+        ns["f"] = numba.njit(**opts)(scalar)
+        for fn in ("lagged", "run_one", "batch_serial"):
+            ns[fn] = numba.njit(**opts)(ns[fn])
+        ns["split"] = numba.njit(**opts)(ns["split_lag"])
+        ns["prange"] = numba.prange
+        ns["batch_parallel"] = numba.njit(parallel=True, **opts)(ns["batch_parallel"])
+    return ns["batch_parallel"], ns["batch_serial"]
+
+
+_KERNELS: dict[tuple[str, bool], tuple[Callable, Callable]] = {}
+_KEYS: dict[int, tuple[object, str]] = {}
+
+
+def sp_key(base) -> str:
+    """A key identifying a base law by its expression (one compilation per distinct law)."""
+    hit = _KEYS.get(id(base))
+    if hit is None or hit[0] is not base:
+        hit = _KEYS[id(base)] = (base, repr(base.law))
+    return hit[1]
+
+
+def make_kernel(base, jit: bool = True) -> tuple[Callable, Callable]:
+    """The batch kernels ``(parallel, serial)`` for a base law.
+
+    Parameters
+    ----------
+    base : stability.CarFollowingModel
+        Its :attr:`~stability.CarFollowingModel.scalar` function is the law evaluated.
+    jit : bool
+        Compile with numba (cached on disk when possible), or run the source as plain Python.
+    """
+    key = (sp_key(base), bool(jit))
+    if key not in _KERNELS:
+        kernels = _compiled_cached(base) if jit else None
+        _KERNELS[key] = kernels if kernels is not None else _in_memory(base.scalar, jit)
+    return _KERNELS[key]
