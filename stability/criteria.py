@@ -41,7 +41,7 @@ def theorem1(N: int, slope):
 
     Examples
     --------
-    >>> theorem1(1, 1.0), theorem1(2, 1.0)      # both reduce to the OVM's a > 2 V'
+    >>> float(theorem1(1, 1.0)), float(theorem1(2, 1.0))   # both reduce to the OVM's a > 2 V'
     (2.0, 2.0)
     """
     return 2 * N * np.asarray(slope, dtype=float) / ((N - 1) ** 2 + 1)
@@ -169,7 +169,7 @@ class LongWaveCriterion:
     >>> from stability import PlatoonModel, Arrangement
     >>> lw = LongWaveCriterion(PlatoonModel("ovm"), Arrangement.uniform(1))
     >>> lw.lambda2
-    V'/2 - V'**2/a
+    -V'**2/a + V'/2
     >>> lw.critical
     [2*V']
     """
