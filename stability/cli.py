@@ -23,7 +23,7 @@ PROG = "stabmap"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog=PROG,
         description="Exact linear stability maps (stable sensitivity a against equilibrium headway h) "
                     "of multi-platoon car-following models on a ring road or an infinite road.",
@@ -74,6 +74,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 class UsageError(ValueError):
     """A bad option value."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (the full usage stays in --help)."""
+
+    def error(self, message):  # noqa: D102
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _check(args) -> None:
@@ -165,16 +172,17 @@ def _criterion(model, arrangement, latex: bool) -> dict:
     from .criteria import LongWaveCriterion, printed_criterion
     import sympy as sp
 
+    from .symbols import Vp, p
+
     pc = printed_criterion(model, arrangement)
     printed = None
     if pc is not None:
-        N = pc.N
+        N, td = pc.N, sp.Symbol("t_d")
         if pc.label.startswith("Theorem 1"):
-            printed = sp.sympify(f"2*{N}*V'/(({N}-1)**2+1)", locals={"V'": sp.Symbol("V'")})
+            printed = 2 * N * Vp / ((N - 1) ** 2 + 1)
         elif pc.label.startswith("Bando"):
-            printed = sp.sympify("2*Vp").subs("Vp", sp.Symbol("V'"))
+            printed = 2 * Vp
         else:
-            Vp, p, td = sp.symbols("V' p t_d")
             printed = 2 * Vp / ((1 + 2 * p) * (N - 2 * td * Vp))
             if pc.label.endswith("(p = 0)"):
                 printed = printed.subs(p, 0)

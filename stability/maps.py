@@ -206,7 +206,7 @@ def stability_map(
     h = default_headways(model) if headways is None else np.asarray(headways, dtype=float)
     slopes = model.base.slope(h)
     if model.base.ovf is not None:
-        bad = np.flatnonzero(~(slopes > 0))
+        bad = np.flatnonzero(~(slopes > 1e-9))  # V' = 0 up to rounding at h_s and h_f
         if bad.size:
             lo, hi = model.base.ovf.sensitive_range
             raise ValueError(f"headway h={h[bad[0]]:g} m has V'(h) = 0: the OVF is flat there, so the "

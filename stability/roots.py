@@ -74,7 +74,7 @@ def residual(ring: LinearRing, lam: complex, theta: float, h: float, a: float,
 
 
 def refine_root(ring: LinearRing, lam0, theta: float, h: float, a: float,
-                method: DelayMethod | str = "exact", iterations: int = 30) -> np.ndarray:
+                method: DelayMethod | str = "exact", iterations: int = 60) -> np.ndarray:
     """Newton's method on ``det P(lambda)``, batched over starting points ``lam0``.
 
     The Newton step is ``1 / tr(P^{-1} P')`` (Jacobi's formula); ``P'`` by a central difference
@@ -97,9 +97,10 @@ def refine_root(ring: LinearRing, lam0, theta: float, h: float, a: float,
             break
         step = np.where(tr != 0, 1.0 / tr, 0.0)
         step = np.where(np.isfinite(step), step, 0.0)
-        # damp steps that would leave the neighbourhood of the starting value
-        big = np.abs(step) > 1.0
-        step[big] = step[big] / np.abs(step[big])
+        # damp steps that would leave the neighbourhood of the current value
+        limit = np.maximum(1.0, 0.25 * np.abs(x))
+        big = np.abs(step) > limit
+        step[big] = step[big] / np.abs(step[big]) * limit[big]
         lam[active] = x - step
         done = np.abs(step) <= 4e-16 * np.maximum(1.0, np.abs(x))
         idx = np.flatnonzero(active)
