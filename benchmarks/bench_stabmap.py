@@ -14,7 +14,7 @@ Run:  python benchmarks/bench_stabmap.py [--baseline-points 4]
 from __future__ import annotations
 
 import argparse
-import os
+import shutil
 import subprocess
 import sys
 import time
@@ -27,7 +27,7 @@ from stability.roots import ring_modes
 from stability.spectral import spectral_eigenvalues
 
 DELAYS = [0.0, 0.35, 0.8, 1.2, 1.6]
-CLI = ["stabmap", "--model", "twoway", "--N", "4", "--delay", *map(str, DELAYS),
+ARGS = ["--model", "twoway", "--N", "4", "--delay", *map(str, DELAYS),
        "--ring-vehicles", "120", "--h-points", "301", "--no-plot", "--format", "json", "--quiet"]
 
 
@@ -61,10 +61,12 @@ def main() -> None:
     args = ap.parse_args()
     h = np.linspace(7, 37, 303)[1:-1]
 
+    exe = shutil.which("stabmap")
+    CLI = [exe, *ARGS] if exe else [sys.executable, "-m", "stability.cli", *ARGS]
     t = time.perf_counter()
     subprocess.run(CLI, check=True, stdout=subprocess.DEVNULL)
     t_cli = time.perf_counter() - t
-    print(f"stabmap command (wall, incl. start-up): {t_cli:.2f} s   [{' '.join(CLI)}]")
+    print(f"stabmap command (wall, incl. start-up): {t_cli:.2f} s   [stabmap {' '.join(ARGS)}]")
 
     t = time.perf_counter()
     sm = stability_map(PlatoonModel("twoway"), Arrangement.uniform(4), delays=DELAYS, headways=h,

@@ -18,7 +18,7 @@ provided; they are computed independently and checked against each other in the 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 import sympy as sp
@@ -182,13 +182,9 @@ class LongWaveCriterion:
 
     @cached_property
     def _coefficients(self) -> tuple[sp.Expr, sp.Expr]:
-        eps = sp.Symbol("epsilon")
-        M = self.ring.symbolic_mode_matrix(-sp.I * eps, self.method)
-        at0 = {lam: 0, eps: 0}
-        d = lambda *v: sp.diff(M, *v).subs(at0) if v else M.subs(at0)
-        lam1, lam2 = _perturbation(d(), d(lam), d(eps), d(lam, lam), d(lam, eps), d(eps, eps),
-                                   _sympy_solve, _sympy_nullvec)
-        return sp.simplify(lam1), sp.simplify(sp.expand(lam2))
+        m = self.model
+        return _symbolic_expansion(m.connection, self.arrangement, m.base, m.delay_target,
+                                   bool(m.reaction_delay), self.method)
 
     @property
     def lambda1(self) -> sp.Expr:
@@ -212,15 +208,29 @@ class LongWaveCriterion:
 
     def condition(self, slope: float, sens) -> np.ndarray:
         """``lambda_2 > 0`` at ``V' = slope`` for sensitivities ``sens`` (vectorized)."""
-        f = sp.lambdify((Vp, a), self.lambda2.subs(self.values()), "numpy")
-        return np.asarray(f(float(slope), np.asarray(sens, dtype=float)), dtype=float) > 0
+        return np.real(self._numeric[0](float(slope), np.asarray(sens, dtype=float))) > 0
+
+    @cached_property
+    def _numeric(self):
+        """``lambda_2(V', a)`` and the coefficients in ``a`` of its numerator and denominator
+        (compiled once per model structure; the model's ``p`` and delays are arguments)."""
+        m = self.model
+        f, num, den = _compiled(m.connection, self.arrangement, m.base, m.delay_target,
+                                bool(m.reaction_delay), self.method)
+        args = [self.values()[s] for s in _PARAMS]
+        return (lambda vp, x: f(vp, x, *args)), [lambda vp: num(vp, *args), lambda vp: den(vp, *args)]
+
+    def _roots(self, slope: float, which: int, a_max: float = np.inf) -> list[float]:
+        c = np.array(self._numeric[1][which](float(slope)), dtype=complex).ravel()
+        c = np.trim_zeros(c, "f")
+        if c.size < 2:
+            return []
+        return sorted(float(r.real) for r in np.roots(c)
+                      if abs(r.imag) < 1e-9 * (1 + abs(r)) and 0 < r.real < a_max)
 
     def critical_values(self, slope: float) -> list[float]:
         """Positive real roots in ``a`` of ``lambda_2 = 0`` at ``V' = slope``."""
-        num = sp.numer(sp.together(self.lambda2.subs(self.values()).subs(Vp, float(slope))))
-        poly = sp.Poly(sp.expand(num), a)
-        roots = np.roots([complex(c) for c in poly.all_coeffs()]) if poly.degree() > 0 else []
-        return sorted(float(r.real) for r in roots if abs(r.imag) < 1e-9 * (1 + abs(r)) and r.real > 0)
+        return self._roots(slope, 0)
 
     def stable_set(self, slope: float, a_max: float) -> list[tuple[float, float]]:
         """Intervals of ``(0, a_max]`` where ``lambda_2 > 0`` at ``V' = slope``.
@@ -228,19 +238,11 @@ class LongWaveCriterion:
         Boundaries are the positive roots of the numerator and denominator of ``lambda_2``
         (as a rational function of ``a``); the sign is evaluated between them.
         """
-        expr = sp.together(self.lambda2.subs(self.values()).subs(Vp, float(slope)))
-        edges = set()
-        for part in (sp.numer(expr), sp.denom(expr)):
-            poly = sp.Poly(sp.expand(part), a)
-            if poly.degree() > 0:
-                for r in np.roots([complex(c) for c in poly.all_coeffs()]):
-                    if abs(r.imag) < 1e-9 * (1 + abs(r)) and 0 < r.real < a_max:
-                        edges.add(float(r.real))
-        pts = [0.0, *sorted(edges), float(a_max)]
-        f = sp.lambdify(a, expr, "numpy")
+        pts = [0.0, *sorted(set(self._roots(slope, 0, a_max) + self._roots(slope, 1, a_max))), float(a_max)]
+        f = self._numeric[0]
         out: list[tuple[float, float]] = []
         for lo, hi in zip(pts[:-1], pts[1:]):
-            if hi > lo and float(np.real(f(0.5 * (lo + hi)))) > 0:
+            if hi > lo and float(np.real(f(float(slope), 0.5 * (lo + hi)))) > 0:
                 if out and out[-1][1] == lo:
                     lo = out.pop()[0]
                 out.append((lo, hi))
@@ -250,6 +252,35 @@ class LongWaveCriterion:
         """``lambda_1``, ``lambda_2`` and the criterion as LaTeX."""
         return (rf"\lambda_1 = {sp.latex(self.lambda1)},\quad \lambda_2 = {sp.latex(self.lambda2)},"
                 rf"\quad \text{{stable iff }} \lambda_2 > 0")
+
+
+@lru_cache(maxsize=128)
+def _symbolic_expansion(connection, arrangement, base, delay_target, reaction, method):
+    """``(lambda_1, lambda_2)`` in the symbols ``a, V', p, tau_f, tau_b, tau_r``; cached, since
+    the delay values only enter by substitution."""
+    model = PlatoonModel(connection, base=base, delay_target=delay_target,
+                         reaction_delay=1.0 if reaction else 0.0)
+    ring = LinearRing(model, arrangement)
+    eps = sp.Symbol("epsilon")
+    M = ring.symbolic_mode_matrix(-sp.I * eps, method)
+    at0 = {lam: 0, eps: 0}
+    d = lambda *v: sp.diff(M, *v).subs(at0) if v else M.subs(at0)
+    lam1, lam2 = _perturbation(d(), d(lam), d(eps), d(lam, lam), d(lam, eps), d(eps, eps),
+                               _sympy_solve, _sympy_nullvec)
+    return sp.simplify(lam1), sp.simplify(sp.expand(lam2))
+
+
+_PARAMS = (p, tau_f, tau_b, tau_r)
+
+
+@lru_cache(maxsize=128)
+def _compiled(connection, arrangement, base, delay_target, reaction, method):
+    """NumPy functions of ``lambda_2`` and of its numerator/denominator coefficients in ``a``."""
+    lam2 = sp.together(_symbolic_expansion(connection, arrangement, base, delay_target, reaction, method)[1])
+    polys = [sp.Poly(sp.expand(part), a) for part in (sp.numer(lam2), sp.denom(lam2))]
+    f = sp.lambdify((Vp, a, *_PARAMS), lam2, "numpy")
+    num, den = (sp.lambdify((Vp, *_PARAMS), list(poly.all_coeffs()), "numpy") for poly in polys)
+    return f, num, den
 
 
 def longwave_coefficients(ring: LinearRing, h: float, sens: float,
