@@ -242,10 +242,34 @@ def stability_map(
             points.append(StabilityPoint(float(h[k]), float(slopes[k]), intervals, th,
                                          lw_crit, st.unstable_at_a_max))
         curves.append(NeutralCurve(m.tau_f, m.tau_b, points))
+        notes.extend(_disagreements(printed.label if printed else None, "printed", m, points, a_max,
+                                    lambda pt: pt.theorem))
+        notes.extend(_disagreements("derived long-wave criterion", "derived", m, points, a_max,
+                                    lambda pt: pt.longwave) if ring_vehicles is None else [])
         if progress is not None:
             progress(f"delay {m.tau_f:g} s: {len(points)} headways done")
     return StabilityMap(model, arrangement, ring_vehicles, float(a_max), method, curves,
                         printed.label if printed else None, notes)
+
+
+def _disagreements(label, kind, model, points, a_max, value) -> list[str]:
+    """Notes where a closed-form criterion and the exact lower boundary differ (rel. > 1e-6)."""
+    if label is None:
+        return []
+    diffs = []
+    for pt in points:
+        exact, closed = pt.critical_a, value(pt)
+        if exact is None and closed is None:
+            continue
+        if exact is None or closed is None or abs(exact - closed) > 1e-6 * max(abs(exact), 1e-12):
+            diffs.append((pt.h, exact, closed))
+    if not diffs:
+        return []
+    h, exact, closed = max(diffs, key=lambda d: abs((d[1] or a_max) - (d[2] or a_max)))
+    fmt = lambda x: f"{x:.4g}" if x is not None else f"none in (0, {a_max:g}]"
+    return [f"delay {model.tau_f:g} s: the {label} ({kind}) differs from the exact boundary at "
+            f"{len(diffs)} of {len(points)} headways; largest at h = {h:g} m: exact {fmt(exact)}, "
+            f"{kind} {fmt(closed)}"]
 
 
 def _refine_envelope(solver: NeutralSolver, st: StableSet, intervals, modes, a_max):

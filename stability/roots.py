@@ -70,7 +70,7 @@ def residual(ring: LinearRing, lam: complex, theta: float, h: float, a: float,
     x = np.array([lam])
     s = np.linalg.svd(ring.mode_matrix(x, theta, h, a, method)[0], compute_uv=False)
     scale = np.linalg.norm(ring.mode_matrix(x, theta, h, a, method, absolute=True)[0], 2)
-    return float(s[-1] / scale)
+    return float(s[-1] / scale) if scale > 0 else (0.0 if s[-1] == 0 else np.inf)
 
 
 def refine_root(ring: LinearRing, lam0, theta: float, h: float, a: float,
