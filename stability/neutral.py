@@ -180,15 +180,18 @@ class NeutralSolver:
         return pos if real else np.concatenate((-pos[::-1], pos))
 
     def _affine(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Partials at a = 0 and their slopes in a, shape ``(H, points, 3)``."""
+        """Partials at a = 0 and their slopes in a, shape ``(H, points, 3)``.
+
+        Taken from a = 1 and a = 2 (at a = 0 many laws have no restoring force, and no
+        well-defined steady state)."""
         if self._fast:
             base = self.ring.model.base
-            c0 = np.stack(base.partials(h, 0.0), axis=-1)[:, None, :]
-            c1 = np.stack(base.partials(h, 1.0), axis=-1)[:, None, :] - c0
-            return c0, c1
-        c0 = np.array([self.ring.partial_values(x, 0.0) for x in h])
-        c1 = np.array([self.ring.partial_values(x, 1.0) for x in h]) - c0
-        return c0, c1
+            p1 = np.stack(base.partials(h, 1.0), axis=-1)[:, None, :]
+            p2 = np.stack(base.partials(h, 2.0), axis=-1)[:, None, :]
+        else:
+            p1 = np.array([self.ring.partial_values(x, 1.0) for x in h])
+            p2 = np.array([self.ring.partial_values(x, 2.0) for x in h])
+        return 2 * p1 - p2, p2 - p1
 
     # -- per-mode factors ------------------------------------------------------------------------
     def _kappa(self, theta: float, lam: np.ndarray) -> np.ndarray:

@@ -79,6 +79,26 @@ def test_delayed_boundaries_against_rightmost_roots(delay, h):
                 assert inside == (rate < 0), (h, a, rate)
 
 
+@pytest.mark.parametrize("cell, M", [("2", 20), ("3,1", 24)])
+def test_remote_only_delay(cell, M):
+    """Delay on the remote vehicle's position only: non-uniform steady state, per-term
+    linearization, the generic branch computation; checked against rightmost-root signs."""
+    model = PlatoonModel("twoway", delay=0.5, delay_target="remote")
+    arr = parse_arrangement(cell)
+    ring = LinearRing(model, arr)
+    modes = ring_modes(M // arr.size)
+    s = NeutralSolver(ring, modes, 3.0).solve([22.0])[0]
+    assert s.intervals
+    for a in np.linspace(0.1, 3.0, 8):
+        inside = any(lo < a and (hi is None or a < hi) for lo, hi in s.intervals)
+        rate = rightmost_root(ring, 22.0, a, modes, nodes=24).growth_rate
+        if abs(rate) > 1e-7:
+            assert inside == (rate < 0), (a, rate)
+    for e in (x for iv in s.intervals for x in iv if x not in (0.0, None)):
+        assert rightmost_root(ring, 22.0, e * (1 - 1e-5), modes).growth_rate * \
+            rightmost_root(ring, 22.0, e * (1 + 1e-5), modes).growth_rate < 0
+
+
 def test_reaction_time_ovm_has_a_closed_stable_window():
     """Bando et al. 1998: with a reaction time the OVM is stable only on a bounded window of a."""
     model = PlatoonModel("ovm", reaction_delay=0.3)
