@@ -2,18 +2,26 @@
 
 from .arrangement import Arrangement, Platoon, parse_arrangement
 from .base import CarFollowingModel, ovm
+from .criteria import LongWaveCriterion, printed_criterion, theorem1, theorem2
 from .delays import DelayMethod
 from .equilibrium import Equilibrium, equilibrium
 from .linear import DelaySystem, LinearRing
+from .maps import StabilityMap, stability_map
+from .neutral import NeutralSolver, StableSet
 from .ovf import CosineOVF, OptimalVelocity, TanhOVF
 from .platoon import CONNECTIONS, PlatoonModel, Term, VehicleLaw
+from .roots import mode_roots, rightmost_root, ring_modes
 
 __all__ = [
     "Arrangement", "Platoon", "parse_arrangement",
     "CarFollowingModel", "ovm",
+    "LongWaveCriterion", "printed_criterion", "theorem1", "theorem2",
     "DelayMethod",
     "Equilibrium", "equilibrium",
     "DelaySystem", "LinearRing",
+    "StabilityMap", "stability_map",
+    "NeutralSolver", "StableSet",
     "CosineOVF", "OptimalVelocity", "TanhOVF",
     "CONNECTIONS", "PlatoonModel", "Term", "VehicleLaw",
+    "mode_roots", "rightmost_root", "ring_modes",
 ]

@@ -178,7 +178,6 @@ class LongWaveCriterion:
                  method: DelayMethod | str = "exact") -> None:
         self.model, self.arrangement = model, arrangement
         self.method = DelayMethod.parse(method)
-        self.ring = LinearRing(model, arrangement)
 
     @cached_property
     def _coefficients(self) -> tuple[sp.Expr, sp.Expr]:
@@ -188,7 +187,7 @@ class LongWaveCriterion:
 
     @property
     def lambda1(self) -> sp.Expr:
-        """First-order coefficient (a speed: waves travel at ``-lambda_1`` cells... per unit theta)."""
+        """First-order coefficient: ``Im lambda = lambda_1 theta`` for long waves."""
         return self._coefficients[0]
 
     @property

@@ -130,7 +130,7 @@ class NeutralSolver:
         self._real_mode = np.isclose(self.modes, 0.0) | np.isclose(self.modes, np.pi)
         self._tau = max(ring.lags) + ring.reaction_delay
         nonzero = self.modes[self.modes > 1e-12]
-        self._omega_min = 1e-4 * (nonzero.min() / np.pi if nonzero.size else 1.0)
+        self._omega_min = 1e-3 * (nonzero.min() / np.pi if nonzero.size else 1.0)
 
     # -- bounds and grids ---------------------------------------------------------------------
     def _radius(self, c0: np.ndarray, c1: np.ndarray) -> float:
@@ -170,9 +170,10 @@ class NeutralSolver:
     def _omega_grid(self, R: float, real: bool) -> np.ndarray:
         """Frequencies in ``(0, R]`` (and their negatives for a complex mode).
 
-        Geometric (3 % spacing) from ``1e-4 R theta_min / pi``, since crossing frequencies scale
-        with ``V'`` and with the smallest mode angle ``theta_min``, merged with a uniform grid fine enough for the delay
-        factors (``omega_step``); ``omega = 0`` (the translation root) is never a grid point.
+        Geometric (3 % spacing) from ``1e-3 R theta_min / pi``, since crossing frequencies scale
+        with ``V'`` and with the smallest mode angle ``theta_min``, merged with a uniform grid
+        fine enough for the delay factors (``omega_step``); ``omega = 0`` (the translation root)
+        is never a grid point.
         """
         step = self.omega_step or min(R / 200, 0.05 / self._tau if self._tau > 0 else np.inf)
         geo = np.geomspace(self._omega_min * R, R, int(np.ceil(-np.log(self._omega_min) / np.log(1.03))) + 1)
