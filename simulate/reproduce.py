@@ -206,9 +206,13 @@ def figure_simulation(name: str, results: dict, path: Path) -> Path:
             state = f"settled {m.settling_time:.0f} s" if m.settled else "not settled"
             ax.set_title(f"{n}\n{state}", fontsize="x-small")
     c = results[names[0]].config
-    fig.suptitle(f"Fig. {name}: {c.vehicles} vehicles, L={c.L:g} m, a={c.a:g}, T={c.T:g} s, dt={c.dt:g} s, "
-                 f"seed {c.seed}, perturbation U(-{c.perturbation.position:g}, {c.perturbation.position:g})",
-                 fontsize="small")
+    noise = "" if c.delay_noise is None else \
+        f"; r_d ~ {c.delay_noise.kind}(0, {c.delay_noise.scale:g} s), " + \
+        ("redrawn every step" if c.delay_noise.hold == 0 else f"held {c.delay_noise.hold:g} s")
+    fig.suptitle(f"Fig. {name}: {c.model.label}{noise}\n{c.vehicles} vehicles, L={c.L:g} m, a={c.a:g}, "
+                 f"T={c.T:g} s, dt={c.dt:g} s, seed {c.seed}, perturbation "
+                 f"U(-{c.perturbation.position:g}, {c.perturbation.position:g}) m and m/s;\\n"
+                 f"cap a_m={c.a_max:g}, braking a_b={c.a_brake:g}", fontsize="small")
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
