@@ -211,7 +211,7 @@ def figure_simulation(name: str, results: dict, path: Path) -> Path:
         ("redrawn every step" if c.delay_noise.hold == 0 else f"held {c.delay_noise.hold:g} s")
     fig.suptitle(f"Fig. {name}: {c.model.label}{noise}\n{c.vehicles} vehicles, L={c.L:g} m, a={c.a:g}, "
                  f"T={c.T:g} s, dt={c.dt:g} s, seed {c.seed}, perturbation "
-                 f"U(-{c.perturbation.position:g}, {c.perturbation.position:g}) m and m/s;\\n"
+                 f"U(-{c.perturbation.position:g}, {c.perturbation.position:g}) m and m/s;\n"
                  f"cap a_m={c.a_max:g}, braking a_b={c.a_brake:g}", fontsize="small")
     fig.savefig(path, dpi=100)
     plt.close(fig)
