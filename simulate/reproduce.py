@@ -6,7 +6,8 @@ Figures (PNG, each titled with its parameters):
 * ``ch3_f1``: the cosine OVF ``(7, 37, 20)`` and the fundamental diagram ``q = V(1/rho) rho``;
 * ``stabplot1``-``stabplot3``: exact continuum neutral curves (:func:`stability.maps.stability_map`)
   with the printed theorems dashed (:func:`stability.plot.plot_stability_maps`): no connection
-  ``N = 1..6``; front connection ``N = 1..6``; two-way ``N = 4``, ``p = 0.3``, ``t_d = 0, 0.35, 0.8``;
+  ``N = 2..6``; front connection ``N = 2..6``; two-way ``N = 4``, ``p = 0.3``,
+  ``t_d = 0, 0.35, 0.8, 1.2, 1.6`` s (the paper's panels);
 * ``sim1-1-1h``/``v``, ``sim1-1-2h``, ``sim1-2-1h``/``v``, ``sim1-2-2``, ``sim2-1-1h``,
   ``sim2-2-1h``: headways (every 6th vehicle, the paper's window) and speed envelopes of the
   paper's scenarios (:func:`simulate.scenarios.paper_scenarios`), seed 0.
@@ -164,9 +165,10 @@ def figure_stability_maps(outdir: Path, quick: bool = False) -> list[Path]:
     hs = np.linspace(8.0, 36.0, 8 if quick else 29)
     tp = 16 if quick else 64
     specs = [
-        ("stabplot1", "no connection", [(PlatoonModel("none"), N, (0.0,)) for N in range(1, 7)]),
-        ("stabplot2", "front connection (p=0, t_d=0)", [(PlatoonModel("front"), N, (0.0,)) for N in range(1, 7)]),
-        ("stabplot3", "two-way, N=4, p=0.3", [(PlatoonModel("twoway", p=0.3), 4, (0.0, 0.35, 0.8))]),
+        ("stabplot1", "no connection", [(PlatoonModel("none"), N, (0.0,)) for N in range(2, 7)]),
+        ("stabplot2", "front connection (p=0, t_d=0)", [(PlatoonModel("front"), N, (0.0,)) for N in range(2, 7)]),
+        ("stabplot3", "two-way, N=4, p=0.3", [(PlatoonModel("twoway", p=0.3), 4, (td,))
+                                               for td in (0.0, 0.35, 0.8, 1.2, 1.6)]),
     ]
     paths = []
     for name, title, items in specs:
@@ -174,7 +176,7 @@ def figure_stability_maps(outdir: Path, quick: bool = False) -> list[Path]:
         for model, N, delays in items:
             maps.append(stability_map(model, Arrangement.uniform(N), delays=delays, headways=hs,
                                       theta_points=tp))
-            labels.append(f"N={N}")
+            labels.append(f"N={N}" if name != "stabplot3" else f"t_d={delays[0]:g} s")
         ax = plot_stability_maps(maps, labels=labels,
                                  title=f"Fig. {name}: {title}; continuum, exact (solid), printed theorem (dashed)")
         path = outdir / f"{name}.png"
