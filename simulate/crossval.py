@@ -205,9 +205,11 @@ def predicted_root(config: RingConfig, mode: int | None) -> tuple[complex, float
     roots = [mode_roots(ring, float(th), config.headway, config.a, count=3) for th in thetas]
     best = max(range(len(roots)), key=lambda i: roots[i].rightmost.real)
     root = roots[best].rightmost
+    tol = 1e-9 * max(1.0, abs(root))
+    real_mode = min(abs(thetas[best]), abs(thetas[best] - math.pi)) < 1e-12
+    twins = (root, root.conjugate()) if real_mode else (root,)  # the excited pair itself
     rest = [r.real for i, mr in enumerate(roots) for r in mr.roots
-            if not (i == best and abs(r - root) < 1e-9 * max(1.0, abs(root)))
-            and not (thetas[i] in (0.0, math.pi) and abs(r - root.conjugate()) < 1e-9 * max(1.0, abs(root)))]
+            if not (i == best and any(abs(r - z) < tol for z in twins))]
     gap = root.real - max(rest) if rest else math.inf
     return root, float(thetas[best]), float(gap)
 
