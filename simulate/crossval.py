@@ -34,7 +34,7 @@ from typing import Sequence
 import numpy as np
 
 from stability import Arrangement, LinearRing, PlatoonModel, parse_arrangement
-from stability.roots import mode_roots, rightmost_root, ring_modes
+from stability.roots import mode_roots, ring_modes
 
 from .config import Perturbation, RingConfig
 from .result import SimulationResult

@@ -95,7 +95,7 @@ def mixed_autonomy_table(h: float = 22.0, a: float = 0.6, a_max: float = 5.0,
         spread = None
         if permutations and len(set(pl.size for pl in arr.platoons)) > 1:
             spread = order_check(model, arr, h, a, permutations=permutations).max_spectrum_difference
-        rows.append(MixedRow(name, arr.label, arr.hdv_count if any(not p.cav for p in arr.platoons) else 0,
+        rows.append(MixedRow(name, arr.label, arr.hdv_count,
                              _multiset(arr), growth_rate(model, arr, h, a),
                              [[float(lo), None if hi is None else float(hi)] for lo, hi in iv],
                              None if crit is None else float(crit), spread, PAPER.get(name, "")))

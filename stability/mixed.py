@@ -26,19 +26,20 @@ products commute, so the characteristic polynomial depends only on the MULTISET 
 sizes, not on their order around the ring. Equivalently ``prod_p T_p(lam) = 1`` with the
 per-platoon loop transfer ``T_p = W_p / L_p``. (:func:`loop_characteristic` evaluates it.)
 
-With front or two-way connection a leader's target depends on whether the platoon ahead (or
-behind) is a CAV platoon, the functional-graph structure is lost, and the order matters.
+With front connection every vehicle still has one target, but a leader's target and weight
+depend on its neighbour: the leader of the CAV platoon ahead (``n_ahead`` gaps, delayed) or the
+HDV directly ahead. The loop factors then belong to adjacent PAIRS of platoons, which a
+reordering changes; two-way connection adds a backward term (two targets). In both cases the
+order matters (:func:`order_check`, ``tests/test_mixed.py``).
 """
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
-from .arrangement import Arrangement, Platoon
+from .arrangement import Arrangement
 from .equilibrium import equilibrium
 from .platoon import PlatoonModel
 
