@@ -412,10 +412,14 @@ class NeutralSolver:
         half-plane: a clockwise loop, so the count is minus its winding number. For a real mode
         only the upper half is walked; by conjugate symmetry the lower half adds as much.
         """
-        # a coarse path suffices: fast-turning segments are subdivided by _phase_change
-        axis = np.union1d(np.linspace(0, R, 97)[1:], np.geomspace(1e-7 * R, R / 96, 12))
+        # a coarse path suffices: fast-turning segments are subdivided by _phase_change. The
+        # phase turns by about n pi along the axis and 2 n pi along the arc, so the sampling
+        # grows with n: a step must never turn by a full 2 pi unseen.
+        n = self.ring.n
+        m = max(96, 8 * n)
+        axis = np.union1d(np.linspace(0, R, m + 1)[1:], np.geomspace(1e-7 * R, R / m, 12))
         axis = axis if real else np.concatenate((-axis[::-1], axis))
-        phi = np.linspace(np.pi / 2, 0.0 if real else -np.pi / 2, 65)
+        phi = np.linspace(np.pi / 2, 0.0 if real else -np.pi / 2, max(65, 16 * n + 1))
         path = np.concatenate((1j * axis, R * np.exp(1j * phi)))
         if not real:
             path = np.append(path, path[0])

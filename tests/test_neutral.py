@@ -27,6 +27,8 @@ def solve(model, arrangement, M, h, a_max=4.0, **kw):
         ("twoway", "1c", 60, 30.0, 0.2),
         ("none", "6,1,1", 64, 22.0, 0.3),
         ("twoway", "3,1", 60, 20.0, 0.5),
+        ("none", "6x8,1x16", 64, 22.0, 0.3),  # one 64-vehicle cell: the argument principle must
+                                               # sample finely enough for 2n pi of phase
     ],
 )
 def test_finite_ring_matches_full_unreduced_system(connection, cell, M, h, p):
