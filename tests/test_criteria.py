@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import sympy as sp
 from hypothesis import given, settings, strategies as st
 
 from stability import Arrangement, CosineOVF, LinearRing, PlatoonModel
@@ -62,7 +61,6 @@ def test_symbolic_and_numeric_expansions_agree(conn, N, p, tf, tb, slope, sens):
     model = PlatoonModel(conn, p=p, delay=tf, delay_bwd=tb)
     arr = Arrangement.uniform(N)
     lw = LongWaveCriterion(model, arr)
-    h = float(V.inverse_slope(slope)) if hasattr(V, "inverse_slope") else None
     h = 7 + 30 / np.pi * np.arcsin(slope / (np.pi / 3))  # V'(h) = slope on the rising branch
     subs = {**lw.values(), Vp: float(V.derivative(h)), a: sens}
     l1n, l2n = longwave_coefficients(LinearRing(model, arr), h, sens)

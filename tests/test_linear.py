@@ -6,7 +6,7 @@ import pytest
 import sympy as sp
 
 from stability import Arrangement, LinearRing, PlatoonModel, equilibrium, parse_arrangement
-from stability.symbols import Vp, a, lam, p, tau_b, tau_f, tau_r, theta
+from stability.symbols import Vp, a, lam, theta
 
 MODELS = [PlatoonModel("ovm"), PlatoonModel("none"), PlatoonModel("front", delay=0.4),
           PlatoonModel("twoway", p=0.3, delay=0.5, delay_bwd=0.9),
@@ -42,7 +42,6 @@ def test_matrix_polynomial_matches_rational_mode_matrix():
     C = ring.matrix_polynomial(0.5, 22.0, 0.9, "pade:3")
     z = 0.3 + 0.8j
     P = ring.mode_matrix(np.array([z]), 0.5, 22.0, 0.9, "pade:3")[0]
-    Q = np.polyval(np.poly1d([1]), z)
     poly = sum(Cj * z**j for j, Cj in enumerate(C))
     from stability.delays import DelayMethod
 

@@ -66,19 +66,18 @@ def test_delayed_boundaries_against_rightmost_roots(delay, h):
     arr = Arrangement.uniform(4)
     ring = LinearRing(model, arr)
     modes = ring_modes(10)
-    if True:
-        s = NeutralSolver(ring, modes, 5.0).solve([h])[0]
-        ends = sorted({x for iv in s.intervals for x in iv if x not in (0.0, None)})
-        for e in ends:
-            below = rightmost_root(ring, h, e * (1 - 1e-5), modes, nodes=24).growth_rate
-            above = rightmost_root(ring, h, e * (1 + 1e-5), modes, nodes=24).growth_rate
-            assert below * above < 0
-        probes = np.linspace(0.1, 5.0, 6)
-        for a in probes:
-            inside = any(lo < a and (hi is None or a < hi) for lo, hi in s.intervals)
-            rate = rightmost_root(ring, h, a, modes, nodes=24).growth_rate
-            if abs(rate) > 1e-7:
-                assert inside == (rate < 0), (h, a, rate)
+    s = NeutralSolver(ring, modes, 5.0).solve([h])[0]
+    ends = sorted({x for iv in s.intervals for x in iv if x not in (0.0, None)})
+    for e in ends:
+        below = rightmost_root(ring, h, e * (1 - 1e-5), modes, nodes=24).growth_rate
+        above = rightmost_root(ring, h, e * (1 + 1e-5), modes, nodes=24).growth_rate
+        assert below * above < 0
+    probes = np.linspace(0.1, 5.0, 6)
+    for a in probes:
+        inside = any(lo < a and (hi is None or a < hi) for lo, hi in s.intervals)
+        rate = rightmost_root(ring, h, a, modes, nodes=24).growth_rate
+        if abs(rate) > 1e-7:
+            assert inside == (rate < 0), (h, a, rate)
 
 
 @pytest.mark.parametrize("cell, M", [("2", 20), ("3,1", 24)])
