@@ -34,6 +34,7 @@ def plot_stability_maps(maps: Sequence[StabilityMap], labels: Sequence[str] | No
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     k = 0
     a_top = max(sm.a_max for sm in maps)
+    alpha = max(0.04, 0.2 / sum(len(sm.curves) for sm in maps))  # overlaps stay light
     for i, sm in enumerate(maps):
         for curve in sm.curves:
             color = colors[k % len(colors)]
@@ -45,7 +46,7 @@ def plot_stability_maps(maps: Sequence[StabilityMap], labels: Sequence[str] | No
                 lo = np.array([pt.stable_a[j][0] if len(pt.stable_a) > j else np.nan for pt in curve.points])
                 hi = np.array([(pt.stable_a[j][1] if pt.stable_a[j][1] is not None else sm.a_max)
                                if len(pt.stable_a) > j else np.nan for pt in curve.points])
-                ax.fill_between(h, lo, hi, where=np.isfinite(lo), color=color, alpha=0.12, lw=0)
+                ax.fill_between(h, lo, hi, where=np.isfinite(lo), color=color, alpha=alpha, lw=0)
                 ax.plot(h, lo, color=color, lw=1.6, label=label if j == 0 else None)
                 upper = np.where(hi < sm.a_max, hi, np.nan)
                 if np.isfinite(upper).any():
