@@ -205,10 +205,6 @@ class LongWaveCriterion:
         v = self.model.values
         return {p: v[p], tau_f: v[tau_f], tau_b: v[tau_b], tau_r: v[tau_r]}
 
-    def condition(self, slope: float, sens) -> np.ndarray:
-        """``lambda_2 > 0`` at ``V' = slope`` for sensitivities ``sens`` (vectorized)."""
-        return np.real(self._numeric[0](float(slope), np.asarray(sens, dtype=float))) > 0
-
     @cached_property
     def _numeric(self):
         """``lambda_2(V', a)`` and the coefficients in ``a`` of its numerator and denominator

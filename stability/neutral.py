@@ -198,16 +198,12 @@ class NeutralSolver:
     def _kappa(self, theta: float, lam: np.ndarray) -> np.ndarray:
         return np.linalg.eigvals(self.ring.coupling_matrix(lam, theta, self.method))
 
-    def _factors(self, lam, kappa, c0, c1, pointwise: bool = False):
-        """Fast path: ``F_j = num_j - a den_j``; shapes ``(H, G, n)``, or ``(G, n)`` pointwise
-        (``c0``, ``c1`` given per point)."""
-        Dr = self.method.factor(lam, self.ring.reaction_delay)
-        if pointwise:
-            Dr, L, k = Dr[:, None], lam[:, None], kappa
-            c0, c1 = c0[:, 0, None, :], c1[:, 0, None, :]
-        else:
-            Dr, L, k = Dr[None, :, None], lam[None, :, None], kappa[None]
-            c0, c1 = c0[:, 0, :][:, None, None, :], c1[:, 0, :][:, None, None, :]
+    def _factors(self, lam, kappa, c0, c1):
+        """Fast path: ``F_j = num_j - a den_j`` at points ``lam`` (``c0``, ``c1`` given per
+        point), shape ``(points, n)``; the grid-wide version is the compiled kernel."""
+        Dr = self.method.factor(lam, self.ring.reaction_delay)[:, None]
+        L, k = lam[:, None], kappa
+        c0, c1 = c0[:, 0, None, :], c1[:, 0, None, :]
         num = L**2 - Dr * (c0[..., 2] * L + (c0[..., 0] + c0[..., 1] * L) * k)
         den = Dr * (c1[..., 2] * L + (c1[..., 0] + c1[..., 1] * L) * k)
         return num, den
@@ -252,7 +248,7 @@ class NeutralSolver:
                 signs = branch_signs(lam, Dr, kappa, c0[:, 0, :], c1[:, 0, :])
                 hi, g = np.nonzero(signs[:, :-1] != signs[:, 1:])
                 num, den = self._factors(lam[np.r_[g, g + 1]], kappa[np.r_[g, g + 1]],
-                                         c0[np.r_[hi, hi]], c1[np.r_[hi, hi]], pointwise=True)
+                                         c0[np.r_[hi, hi]], c1[np.r_[hi, hi]])
                 m = hi.size
                 cands = self._candidates(omega, hi, g, (num[:m], den[:m]), (num[m:], den[m:]))
             else:
@@ -356,6 +352,15 @@ class NeutralSolver:
         g = self._det(np.tile(theta, 5), 1j * w5, a5, np.tile(hi, 5), c0, c1).reshape(5, -1)
         return g[0], (g[1] - g[2]) / (2 * dw), (g[3] - g[4]) / (2 * da)
 
+    def _newton_step(self, theta, om, aa, hi, c0, c1):
+        """One Newton step in ``(omega, a)`` on the complex equation ``det P(i omega; a) = 0``."""
+        g, gw, ga = self._newton_terms(theta, om, aa, hi, c0, c1)
+        with np.errstate(all="ignore"):
+            det = gw.real * ga.imag - ga.real * gw.imag
+            step_w = (-g.real * ga.imag + ga.real * g.imag) / det
+            step_a = (-gw.real * g.imag + gw.imag * g.real) / det
+        return step_w, step_a
+
     def _refine(self, c0, c1, hi, mi, om0, aa0, grid_step):
         """Newton in ``(omega, a)`` on ``det P(i omega; a) = 0`` for candidates of every mode.
 
@@ -371,11 +376,7 @@ class NeutralSolver:
             idx = np.flatnonzero(active)
             if idx.size == 0:
                 break
-            g, gw, ga = self._newton_terms(theta[idx], om[idx], aa[idx], hi[idx], c0, c1)
-            with np.errstate(all="ignore"):
-                det = gw.real * ga.imag - ga.real * gw.imag
-                step_w = (-g.real * ga.imag + ga.real * g.imag) / det
-                step_a = (-gw.real * g.imag + gw.imag * g.real) / det
+            step_w, step_a = self._newton_step(theta[idx], om[idx], aa[idx], hi[idx], c0, c1)
             bad = ~(np.isfinite(step_w) & np.isfinite(step_a))
             ok[idx[bad]] = False
             active[idx[bad]] = False
@@ -490,7 +491,7 @@ class NeutralSolver:
         """``arg det P`` (deflated at ``theta = 0``) at points ``lam`` for headways ``hi``."""
         a = self.a_max
         if self._fast:
-            num, den = self._factors(lam, self._kappa(theta, lam), c0[hi], c1[hi], pointwise=True)
+            num, den = self._factors(lam, self._kappa(theta, lam), c0[hi], c1[hi])
             phase = np.angle(num - a * den).sum(axis=-1)
         else:
             phase = np.array([np.angle(np.linalg.det(self.ring.mode_matrix(
@@ -503,12 +504,9 @@ class NeutralSolver:
         c0, c1 = self._affine(np.array([float(h)]))
         th, om, aa, hi = np.array([theta]), np.array([omega0]), np.array([a0]), np.array([0])
         for _ in range(30):
-            g, gw, ga = self._newton_terms(th, om, aa, hi, c0, c1)
-            det = gw.real * ga.imag - ga.real * gw.imag
-            if not np.isfinite(det[0]) or det[0] == 0:
+            sw, sa = self._newton_step(th, om, aa, hi, c0, c1)
+            if not (np.isfinite(sw[0]) and np.isfinite(sa[0])):
                 return None
-            sw = (-g.real * ga.imag + ga.real * g.imag) / det
-            sa = (-gw.real * g.imag + gw.imag * g.real) / det
             om, aa = om + sw, aa + sa
             if abs(sw[0]) + abs(sa[0]) < 1e-13 * (1 + abs(om[0]) + abs(aa[0])):
                 return float(om[0]), float(aa[0])
