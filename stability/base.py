@@ -1,4 +1,4 @@
-"""Base car-following laws ``x'' = f(h, dv, v)``: the OVM and user-defined laws.
+"""Base car-following laws ``x'' = f(h, dv, v)``: the model class and Bando's OVM.
 
 A base law is one SymPy expression in the package's symbols :data:`~stability.symbols.h`
 (headway), :data:`~stability.symbols.dv` (relative speed) and :data:`~stability.symbols.v`
@@ -44,6 +44,10 @@ class CarFollowingModel:
     template : sympy.Expr, optional
         The same law with the OVF left as the undefined function :data:`V_function`, so that
         symbolic results read ``V'(h)`` instead of the OVF's formula.
+    headway_range : (float, float), optional
+        Open interval of headways (m) where the model has a non-degenerate steady state; the
+        default headway scan of a stability map spans it. Default: the OVF's sensitive range,
+        else ``(5, 50)``.
 
     Examples
     --------
@@ -59,13 +63,28 @@ class CarFollowingModel:
     name: str = "custom"
     ovf: OptimalVelocity | None = None
     template: sp.Expr | None = None
+    headway_range: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         allowed = {h, dv, v, a, *self.parameters}
         unknown = self.acceleration.free_symbols - allowed
         if unknown:
             names = ", ".join(sorted(map(str, unknown)))
-            raise ValueError(f"acceleration law has symbols without values: {names}")
+            raise ValueError(f"acceleration law has symbols without values: {names} "
+                             f"(expected h, Delta_v, v, a and the model's parameters)")
+        for key, val in self.parameters.items():
+            if not np.isfinite(float(val)):
+                raise ValueError(f"parameter {key} must be a finite number, got {val}")
+        if self.headway_range is not None and not self.headway_range[1] > self.headway_range[0]:
+            raise ValueError(f"headway_range needs min < max, got {self.headway_range}")
+
+    @property
+    def default_headway_range(self) -> tuple[float, float]:
+        """Headways (m) a stability map scans by default (see ``headway_range``)."""
+        if self.headway_range is not None:
+            return tuple(map(float, self.headway_range))
+        lo, hi = self.ovf.sensitive_range if self.ovf is not None else (-np.inf, np.inf)
+        return (float(lo), float(hi)) if np.isfinite(lo) and np.isfinite(hi) else (5.0, 50.0)
 
     @cached_property
     def law(self) -> sp.Expr:
@@ -95,16 +114,17 @@ class CarFollowingModel:
 
     @cached_property
     def _equilibrium(self) -> Callable:
+        """``v(h, a, *extra)`` solving ``f(h, 0, v) = 0``: symbolic when the law is linear in
+        ``v`` there, else a bracketed numeric root per headway (:func:`_speed_root`)."""
         expr, extra, _ = self._reduced
-        sols = sp.solve(sp.Eq(expr.subs(dv, 0), 0), v)
-        if len(sols) != 1:
-            raise NotImplementedError(
-                f"{self.name}: cannot solve f(h, 0, v) = 0 for a unique v symbolically"
-            )
-        return sp.lambdify((h, a, *extra), sols[0], "numpy")
+        f0 = expr.subs(dv, 0)
+        if f0.is_polynomial(v) and sp.degree(f0, v) == 1:
+            return sp.lambdify((h, a, *extra), sp.solve(sp.Eq(f0, 0), v)[0], "numpy")
+        g = sp.lambdify((h, v, a, *extra), f0, "math")
+        return np.vectorize(lambda x, s, *e: _speed_root(lambda u: g(x, u, s, *e)), otypes=[float])
 
     def equilibrium_speed(self, headway, sensitivity: float = 1.0):
-        """Speed ``v`` with ``f(h, 0, v) = 0``, m/s."""
+        """Speed ``v`` with ``f(h, 0, v) = 0``, m/s (``nan`` where there is none)."""
         hw = np.asarray(headway, dtype=float)
         out = self._equilibrium(hw, sensitivity, *self._reduced[2](hw))
         return np.broadcast_to(np.asarray(out, float), hw.shape) + 0.0
@@ -143,7 +163,7 @@ class CarFollowingModel:
     @cached_property
     def symbolic_partials(self) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
         """``(f_h, f_dv, f_v)`` at equilibrium as SymPy expressions (``V'`` as the symbol ``V'``)."""
-        law = self.law if self.template is None else self.template
+        law = self.law if self.template is None else self.template.subs(dict(self.parameters))
         out = []
         for s in (h, dv, v):
             d = sp.diff(law, s).subs(sp.Derivative(V_function(h), h), Vp)
@@ -151,15 +171,58 @@ class CarFollowingModel:
         return tuple(out)
 
     @cached_property
+    def sensitivity_form(self) -> tuple[int, int] | None:
+        """``(k, d)`` when the partials at every steady state are polynomials of degree ``d``
+        in ``a^(1/k)`` (``k = 1`` or ``2``), else ``None``.
+
+        The OVM and FVDM give ``(1, 1)`` (affine in ``a``); the IDM, whose relative-speed term
+        carries ``sqrt(a b)``, gives ``(2, 2)``. It requires a steady state independent of
+        ``a``: ``f(h, 0, v) = a^m g(h, v)``-like laws. The neutral-stability solver needs it.
+        """
+        f0 = self._reduced[0].subs(dv, 0)
+        ratio = sp.simplify(f0 / f0.subs(a, 1))
+        if f0 == 0 or not ratio.free_symbols <= {a}:
+            return None  # the steady state moves with a
+        s = sp.Symbol("sigma", positive=True)
+        for k in (1, 2):
+            parts = [sp.expand(d.subs(a, s**k)) for d in self._partials]
+            if all(d.is_polynomial(s) for d in parts):
+                return k, int(max(1, *(sp.degree(d, s) if d.has(s) else 0 for d in parts)))
+        return None
+
+    @cached_property
+    def is_ovm(self) -> bool:
+        """Whether the law is Bando's OVM ``a [V(h) - v]`` (the paper's theorems apply)."""
+        return self.template is not None and sp.simplify(self.template - a * (V_function(h) - v)) == 0
+
+    @property
     def affine_in_sensitivity(self) -> bool:
-        """Whether every partial derivative is affine in ``a`` (enables the fast D-partition)."""
-        return all(sp.diff(d, a, 2) == 0 or sp.simplify(sp.diff(d, a, 2)) == 0 for d in self._partials)
+        """Whether every partial derivative at the steady state is affine in ``a``."""
+        return self.sensitivity_form == (1, 1)
 
     def slope(self, headway):
         """``V'(h)`` of the model's OVF, 1/s (``nan`` for a model without one)."""
         if self.ovf is None:
             return np.full(np.shape(headway), np.nan)
         return self.ovf.derivative(headway)
+
+
+def _speed_root(g: Callable[[float], float]) -> float:
+    """The steady speed: a root of ``g(v) = f(h, 0, v)`` in ``[0, 2^j]``, the first power of two
+    where ``g`` is no longer positive (``nan`` if ``g(0) < 0``: no steady motion there)."""
+    from scipy.optimize import brentq
+
+    try:
+        if not g(0.0) > 0:
+            return 0.0 if g(0.0) == 0 else np.nan
+        hi = 1.0
+        while g(hi) > 0:
+            hi *= 2.0
+            if hi > 1e6:
+                return np.nan
+    except (ValueError, ZeroDivisionError, OverflowError):
+        return np.nan
+    return brentq(g, 0.0, hi, xtol=1e-14, rtol=4 * np.finfo(float).eps)
 
 
 @lru_cache(maxsize=64)

@@ -1,5 +1,9 @@
-"""Closed-form stability criteria: the paper's Theorems 1-2 as printed, and the long-wave
-criterion the toolkit derives from the model itself.
+"""Closed-form stability criteria: the paper's Theorems 1-2 as printed, the long-wave criterion
+the toolkit derives from the model itself, and the generic test of Wilson & Ward (2011).
+
+**Wilson & Ward.** A string of identical vehicles ``x'' = f(h, dv, v)`` without delays is
+stable to long waves iff ``f_v^2/2 - f_dv f_v - f_h > 0`` at the steady state. For the ring the
+long-wave expansion below gives exactly ``lambda_2 = (f_h / (-f_v)^3) (f_v^2/2 - f_dv f_v - f_h)``.
 
 **Long-wave expansion.** Along the translation branch, the root of mode ``theta`` is
 ``lambda(theta) = lambda_1 (i theta) + lambda_2 (i theta)^2 + ...``; writing ``eps = i theta``,
@@ -24,6 +28,7 @@ import numpy as np
 import sympy as sp
 
 from .arrangement import Arrangement
+from .base import CarFollowingModel
 from .delays import DelayMethod
 from .linear import LinearRing
 from .platoon import PlatoonModel
@@ -31,7 +36,8 @@ from .symbols import Vp, a, lam, p, tau_b, tau_f, tau_r
 
 __all__ = [
     "theorem1", "theorem2", "printed_criterion", "PrintedCriterion",
-    "LongWaveCriterion", "longwave_coefficients",
+    "LongWaveCriterion", "longwave_coefficients", "wilson_ward", "wilson_ward_expression",
+    "wilson_ward_critical",
 ]
 
 
@@ -87,11 +93,11 @@ def printed_criterion(model: PlatoonModel, arrangement: Arrangement) -> PrintedC
     with identical platoons and equal delays (and, with ``p = 0``, the front connection, as the
     paper does for Fig. ``stabplot2``); the all-HDV ring gets the classical OVM criterion
     ``a > 2 V'`` (Bando et al. 1995). Reaction times, remote-only delays and mixed arrangements
-    have no printed criterion.
+    have no printed criterion, nor do base laws other than the OVM.
     """
     if model.reaction_delay or not (arrangement.is_uniform or model.connection == "ovm"):
         return None
-    if model.base.ovf is None or model.base.template is None:
+    if not model.base.is_ovm:
         return None
     if model.connection == "ovm":
         return PrintedCriterion("Bando et al. 1995 (a > 2V')", 1, 0.0, 0.0)
@@ -311,3 +317,64 @@ def longwave_coefficients(ring: LinearRing, h: float, sens: float,
     lam1, lam2 = _perturbation(mats["0"], mats["l"], mats["e"], mats["ll"], mats["le"], mats["ee"],
                                _numpy_solve, _numpy_nullvec)
     return float(np.real(lam1)), float(np.real(lam2))
+
+
+# -- Wilson & Ward (2011) --------------------------------------------------------------------
+def wilson_ward(base: CarFollowingModel, headway, sensitivity):
+    """``f_v^2/2 - f_dv f_v - f_h`` at the steady state (``> 0``: long waves stable).
+
+    Parameters
+    ----------
+    base : CarFollowingModel
+    headway, sensitivity : float or array_like
+        Broadcast together.
+
+    Examples
+    --------
+    >>> from stability import ovm
+    >>> from stability.ovf import CosineOVF
+    >>> x = wilson_ward(ovm(), 22.0, 2 * CosineOVF().derivative(22.0))   # OVM: a = 2 V'
+    >>> abs(float(x)) < 1e-12
+    True
+    """
+    fh, fdv, fv = base.partials(headway, sensitivity)
+    return fv**2 / 2 - fdv * fv - fh
+
+
+def wilson_ward_expression(base: CarFollowingModel) -> sp.Expr:
+    """The Wilson & Ward expression from the symbolic partials (``V'`` kept as a symbol).
+
+    Examples
+    --------
+    >>> from stability import ovm
+    >>> wilson_ward_expression(ovm())
+    -V'*a + a**2/2
+    """
+    fh, fdv, fv = base.symbolic_partials
+    return sp.expand(fv**2 / 2 - fdv * fv - fh)
+
+
+def wilson_ward_critical(base: CarFollowingModel, headway: float, a_max: float = 5.0) -> float | None:
+    """Lower end of the interval of ``a`` reaching ``a_max`` where the Wilson & Ward test holds.
+
+    Sign changes on a geometric grid of ``(0, a_max]``, refined by Brent's method; ``None``
+    when the test fails at ``a_max``.
+
+    Examples
+    --------
+    >>> from stability.models import fvdm
+    >>> round(wilson_ward_critical(fvdm(), 22.0), 6)      # Jiang et al.: a > 2 (V' - lambda_dv)
+    1.094395
+    """
+    from scipy.optimize import brentq
+
+    f = lambda x: float(wilson_ward(base, float(headway), x))
+    grid = np.geomspace(1e-6 * a_max, a_max, 400)
+    vals = np.array([f(x) for x in grid])
+    if not vals[-1] > 0:
+        return None
+    neg = np.flatnonzero(vals <= 0)
+    if neg.size == 0:
+        return 0.0
+    k = neg[-1]
+    return brentq(f, grid[k], grid[k + 1], xtol=1e-14, rtol=4 * np.finfo(float).eps)

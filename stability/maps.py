@@ -16,7 +16,8 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .arrangement import Arrangement
-from .criteria import LongWaveCriterion, longwave_coefficients, printed_criterion
+from .criteria import LongWaveCriterion, longwave_coefficients, printed_criterion, wilson_ward_critical
+from .symbols import Vp, a as a_sym
 from .delays import DelayMethod
 from .linear import LinearRing
 from .neutral import NeutralSolver, StableSet
@@ -29,14 +30,20 @@ __all__ = ["StabilityPoint", "NeutralCurve", "StabilityMap", "stability_map", "c
 
 @dataclass(frozen=True)
 class StabilityPoint:
-    """Stability at one headway: the exact stable intervals and the closed-form criteria."""
+    """Stability at one headway: the exact stable intervals and the closed-form criteria.
+
+    ``slope`` is ``V'(h)`` (``None`` for a law without an OVF); ``theorem`` the paper's printed
+    critical ``a``, ``longwave`` the derived one, ``wilson_ward`` that of the Wilson & Ward
+    test for strings of identical undelayed vehicles (HDV-only cells, continuum).
+    """
 
     h: float
-    slope: float
+    slope: float | None
     stable_a: list[tuple[float, float | None]]
     theorem: float | None
     longwave: float | None
     unstable_at_a_max: int = 0
+    wilson_ward: float | None = None
 
     @property
     def critical_a(self) -> float | None:
@@ -49,7 +56,7 @@ class StabilityPoint:
         return {"h": self.h, "V_prime": self.slope,
                 "stable_a": [[lo, hi] for lo, hi in self.stable_a],
                 "theorem": self.theorem, "longwave": self.longwave,
-                "unstable_roots_at_a_max": self.unstable_at_a_max}
+                "unstable_roots_at_a_max": self.unstable_at_a_max, "wilson_ward": self.wilson_ward}
 
 
 @dataclass(frozen=True)
@@ -105,10 +112,9 @@ class StabilityMap:
 
 
 def default_headways(model: PlatoonModel, points: int = 61) -> np.ndarray:
-    """``points`` headways spread across the open sensitive range ``(h_s, h_f)`` of the OVF."""
-    lo, hi = model.base.ovf.sensitive_range if model.base.ovf is not None else (1.0, 50.0)
-    if not np.isfinite(lo):
-        lo, hi = 5.0, 50.0
+    """``points`` headways spread across the open interval
+    :attr:`~stability.base.CarFollowingModel.default_headway_range` (for the OVM ``(h_s, h_f)``)."""
+    lo, hi = model.base.default_headway_range
     return np.linspace(lo, hi, points + 2)[1:-1]
 
 
@@ -139,7 +145,7 @@ def _longwave_set(ring: LinearRing, h: float, a_max: float, method) -> list[tupl
     f = lambda x: longwave_coefficients(ring, h, x, method)[1]
     grid = np.geomspace(1e-6 * a_max, a_max, 200)
     vals = np.array([f(x) for x in grid])
-    edges = [brentq(f, grid[k], grid[k + 1], xtol=1e-14, rtol=4e-16)
+    edges = [brentq(f, grid[k], grid[k + 1], xtol=1e-14, rtol=4 * np.finfo(float).eps)
              for k in np.flatnonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0)]
     pts = [0.0, *edges, a_max]
     return [(lo, hi) for lo, hi in zip(pts[:-1], pts[1:]) if f(0.5 * (lo + hi)) > 0]
@@ -211,6 +217,10 @@ def stability_map(
             lo, hi = model.base.ovf.sensitive_range
             raise ValueError(f"headway h={h[bad[0]]:g} m has V'(h) = 0: the OVF is flat there, so the "
                              f"equilibrium is degenerate (no restoring force); expected {lo:g} < h < {hi:g}")
+    has_slope = model.base.ovf is not None
+    # Wilson & Ward's test is for strings of identical undelayed vehicles: HDV-only cells
+    hdv_string = (ring_vehicles is None and not model.reaction_delay
+                  and (model.connection == "ovm" or not any(pl.cav for pl in arrangement.platoons)))
     printed = None
     curves = []
     notes: list[str] = []
@@ -226,6 +236,7 @@ def stability_map(
             intervals = [(lo, a_max if hi is None else hi) for lo, hi in st.intervals]
             if ring_vehicles is None:  # between grid angles a boundary may reach further
                 intervals = _refine_envelope(solver, st, intervals, modes, a_max)
+            limit = None
             if ring_vehicles is None and ring.common_point:  # the limit theta -> 0+, exactly
                 limit = (lw.stable_set(float(slopes[k]), a_max) if lw is not None
                          else _longwave_set(ring, float(h[k]), a_max, method))
@@ -239,13 +250,18 @@ def stability_map(
             if lw is not None:
                 roots = [r for r in lw.critical_values(float(slopes[k])) if r <= a_max]
                 lw_crit = max(roots) if roots else None
-            points.append(StabilityPoint(float(h[k]), float(slopes[k]), intervals, th,
-                                         lw_crit, st.unstable_at_a_max))
+            if lw_crit is None and limit and limit[-1][1] >= a_max:  # e.g. stable for every a
+                lw_crit = limit[-1][0]
+            ww = wilson_ward_critical(m.base, float(h[k]), a_max) if hdv_string else None
+            points.append(StabilityPoint(float(h[k]), None if has_slope is False else float(slopes[k]),
+                                         intervals, th, lw_crit, st.unstable_at_a_max, ww))
         curves.append(NeutralCurve(m.tau_f, m.tau_b, points))
         notes.extend(_disagreements(printed.label if printed else None, "printed", m, points, a_max,
                                     lambda pt: pt.theorem))
         notes.extend(_disagreements("derived long-wave criterion", "derived", m, points, a_max,
                                     lambda pt: pt.longwave) if ring_vehicles is None else [])
+        notes.extend(_disagreements("Wilson & Ward 2011 test" if hdv_string else None, "generic long-wave",
+                                    m, points, a_max, lambda pt: pt.wilson_ward))
         if progress is not None:
             progress(f"delay {m.tau_f:g} s: {len(points)} headways done")
     return StabilityMap(model, arrangement, ring_vehicles, float(a_max), method, curves,
@@ -301,4 +317,6 @@ def _longwave(model, arrangement, ring, method) -> LongWaveCriterion | None:
     """The symbolic long-wave criterion where it is affordable (common point, small cell)."""
     if not ring.common_point or arrangement.size > 12 or model.base.template is None:
         return None
+    if not all(d.free_symbols <= {a_sym, Vp} for d in model.base.symbolic_partials):
+        return None  # partials that vary with h or v beyond V'(h): the numeric expansion serves
     return LongWaveCriterion(model, arrangement, method if method.kind == "taylor" else "exact")

@@ -4,8 +4,11 @@ The method is D-subdivision (the D-partition of Neimark) over each Fourier mode,
 assumed about monotonicity:
 
 1. **Crossings.** A root crosses the imaginary axis at ``lambda = i omega`` for a real ``a``
-   exactly when one of the ``n`` roots ``a_j(omega)`` of ``det P(i omega; a) = 0`` (a polynomial
-   of degree ``n`` in ``a``, since the base law's partials are affine in ``a``) is real. On a
+   exactly when one of the roots ``a_j(omega)`` of ``det P(i omega; a) = 0`` is real: a
+   polynomial of degree ``n`` in ``a`` when the base law's partials are affine in ``a`` (OVM,
+   FVDM), of degree ``n d`` in ``sigma = a^(1/k)`` when they are polynomials of degree ``d`` in
+   ``sigma`` (the IDM: ``k = d = 2``; :attr:`~stability.base.CarFollowingModel.sensitivity_form`),
+   where the scan runs in ``sigma``. On a
    grid of ``omega`` covering every possible crossing frequency, sign changes of
    ``prod_j sign(Im a_j(omega))`` (a symmetric, hence branch-order-free, function) locate the
    crossings; each is then refined by a 2-D Newton iteration on ``det P(i omega; a) = 0`` in
@@ -123,17 +126,26 @@ class NeutralSolver:
         self.a_max = float(a_max)
         self.method = DelayMethod.parse(method)
         base = ring.model.base
-        if not base.affine_in_sensitivity:
-            raise NotImplementedError(f"{base.name}: partial derivatives are not affine in a")
-        self.omega_step = omega_step
+        form = base.sensitivity_form
+        if form is None:
+            raise NotImplementedError(
+                f"{base.name}: the partial derivatives at the steady state are not polynomials in a "
+                f"or sqrt(a) (or the steady state depends on a); the neutral-stability solver needs one")
+        self._k, self._degree = form
         self._fast = ring.common_point
+        if self._degree > 1 and not self._fast:
+            raise NotImplementedError(f"{base.name}: a law non-affine in a is supported with delays on "
+                                      f"whole headways only (delay target 'headway')")
+        #: the scan variable sigma = a^(1/k) and its upper end
+        self._s_max = self.a_max ** (1.0 / self._k)
+        self.omega_step = omega_step
         self._real_mode = np.isclose(self.modes, 0.0) | np.isclose(self.modes, np.pi)
         self._tau = max(ring.lags) + ring.reaction_delay
         nonzero = self.modes[self.modes > 1e-12]
         self._omega_min = 1e-3 * (nonzero.min() / np.pi if nonzero.size else 1.0)
 
     # -- bounds and grids ---------------------------------------------------------------------
-    def _radius(self, c0: np.ndarray, c1: np.ndarray) -> float:
+    def _radius(self, C: np.ndarray) -> float:
         """Radius beyond which ``P(lambda)`` is nonsingular for every ``a <= a_max``.
 
         Row ``i`` of ``lambda^2 I - P`` is bounded by ``sum_e |c_e| |lambda|^{s_e} |E_e|`` (times
@@ -144,7 +156,8 @@ class NeutralSolver:
         """
         r = self.ring
         taylor = self.method.kind == "taylor"
-        f = (np.abs(c0) + self.a_max * np.abs(c1)).max(axis=0)  # bounds of |f| per point
+        powers = self._s_max ** np.arange(C.shape[-1])
+        f = (np.abs(C) @ powers).max(axis=0)  # bounds of |f| per point over sigma <= sigma_max
         mag = np.abs(r._factor) * f[r._point, r._partial]
         P = np.polynomial.polynomial
         worst = 0.0
@@ -180,19 +193,25 @@ class NeutralSolver:
         pos = np.union1d(geo, np.arange(1, int(np.ceil(R / step)) + 1) * (R / np.ceil(R / step)))
         return pos if real else np.concatenate((-pos[::-1], pos))
 
-    def _affine(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Partials at a = 0 and their slopes in a, shape ``(H, points, 3)``.
+    def _coefficients(self, h: np.ndarray) -> np.ndarray:
+        """Partials as polynomials in ``sigma = a^(1/k)``: coefficients, shape ``(H, points, 3, d + 1)``.
 
-        Taken from a = 1 and a = 2 (at a = 0 many laws have no restoring force, and no
-        well-defined steady state)."""
+        Interpolated exactly from ``sigma = 1, ..., d + 1`` (at ``a = 0`` many laws have no
+        restoring force, and no well-defined steady state)."""
+        nodes = np.arange(1.0, self._degree + 2)
         if self._fast:
             base = self.ring.model.base
-            p1 = np.stack(base.partials(h, 1.0), axis=-1)[:, None, :]
-            p2 = np.stack(base.partials(h, 2.0), axis=-1)[:, None, :]
+            vals = np.stack([np.stack(base.partials(h, s ** self._k), axis=-1)[:, None, :] for s in nodes])
         else:
-            p1 = np.array([self.ring.partial_values(x, 1.0) for x in h])
-            p2 = np.array([self.ring.partial_values(x, 2.0) for x in h])
-        return 2 * p1 - p2, p2 - p1
+            vals = np.stack([np.array([self.ring.partial_values(x, s ** self._k) for x in h]) for s in nodes])
+        coef = np.linalg.solve(np.vander(nodes, increasing=True), vals.reshape(nodes.size, -1))
+        return np.moveaxis(coef.reshape(vals.shape), 0, -1)
+
+    def _at(self, C: np.ndarray, s) -> np.ndarray:
+        """Partials at ``sigma = s``: a scalar, or one value per row of ``C`` (candidates)."""
+        s = np.asarray(s, dtype=float)
+        powers = s[..., None] ** np.arange(C.shape[-1])
+        return C @ powers if s.ndim == 0 else np.einsum("npjm,nm->npj", C, powers)
 
     # -- per-mode factors ------------------------------------------------------------------------
     def _kappa(self, theta: float, lam: np.ndarray) -> np.ndarray:
@@ -208,13 +227,34 @@ class NeutralSolver:
         den = Dr * (c1[..., 2] * L + (c1[..., 0] + c1[..., 1] * L) * k)
         return num, den
 
-    def _branches_generic(self, theta, lam, h, c0, c1):
+    def _branches_generic(self, theta, lam, h, C):
         """Generic path: ``P = P0 + a P1``; branch values ``a_j = eig(-P1^{-1} P0)``."""
         r = self.ring
-        P0 = np.array([r.mode_matrix(lam, theta, x, 0.0, self.method, partials=c0[i]) for i, x in enumerate(h)])
-        Pa = np.array([r.mode_matrix(lam, theta, x, 1.0, self.method, partials=c0[i] + c1[i])
+        P0 = np.array([r.mode_matrix(lam, theta, x, 0.0, self.method, partials=C[i, ..., 0])
+                       for i, x in enumerate(h)])
+        Pa = np.array([r.mode_matrix(lam, theta, x, 1.0, self.method, partials=C[i, ..., 0] + C[i, ..., 1])
                        for i, x in enumerate(h)])
         return P0, Pa - P0
+
+    def _branches_polynomial(self, lam, Dr, kappa, C):
+        """Fast path, partials of degree ``d > 1`` in ``sigma``: the ``n d`` roots ``sigma_j`` of
+        the factors ``lam^2 - D_r [f_v lam + (f_h + f_dv lam) kappa_j]``, shape ``(H, G, n d)``."""
+        L, k, D = lam[None, :, None], kappa[None, :, :], Dr[None, :, None]
+        q = [-D * (C[:, 0, None, None, 2, m] * L + (C[:, 0, None, None, 0, m] + C[:, 0, None, None, 1, m] * L) * k)
+             for m in range(self._degree + 1)]
+        q[0] = q[0] + L**2
+        if self._degree == 2:
+            with np.errstate(all="ignore"):
+                disc = np.sqrt(q[1] ** 2 - 4 * q[2] * q[0])
+                # the two roots without cancellation: q1 + s disc chosen with |.| largest
+                big = np.where(np.abs(q[1] + disc) >= np.abs(q[1] - disc), q[1] + disc, q[1] - disc)
+                roots = np.concatenate((-big / (2 * q[2]), -2 * q[0] / big), axis=-1)
+            return roots
+        comp = np.zeros(q[0].shape + (self._degree, self._degree), dtype=complex)
+        comp[..., 1:, :-1] = np.eye(self._degree - 1)
+        with np.errstate(all="ignore"):
+            comp[..., :, -1] = -np.stack(q[:-1], axis=-1) / q[-1][..., None]
+        return np.linalg.eigvals(comp).reshape(q[0].shape[:2] + (-1,))
 
     # -- main ------------------------------------------------------------------------------------
     def solve(self, h_values, progress=None) -> list[StableSet]:
@@ -227,13 +267,17 @@ class NeutralSolver:
             Called as ``progress(done, total)`` after each mode.
         """
         h_all = np.atleast_1d(np.asarray(h_values, dtype=float))
-        c0, c1 = self._affine(h_all)
+        C = self._coefficients(h_all)
+        if not np.all(np.isfinite(C)):
+            bad = h_all[~np.isfinite(C).reshape(h_all.size, -1).all(axis=1)]
+            raise ValueError(f"no steady state of {self.ring.model.base.name} at h={bad[0]:g} m "
+                             f"(expected a headway in {self.ring.model.base.default_headway_range})")
         # headways with the same linearization (e.g. h and h_s + h_f - h under the cosine OVF)
         # share one computation
-        key = np.round(np.concatenate((c0, c1), axis=-1).reshape(h_all.size, -1), 12)
+        key = np.round(C.reshape(h_all.size, -1), 12)
         _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-        h, c0, c1 = h_all[first], c0[first], c1[first]
-        R = self._radius(c0, c1)
+        h, C = h_all[first], C[first]
+        R = self._radius(C)
         H = h.size
         crossings: list[list[Crossing]] = [[] for _ in range(H)]
         anchor = np.zeros(H, dtype=int)
@@ -242,7 +286,8 @@ class NeutralSolver:
             real = bool(self._real_mode[mi])
             omega = self._omega_grid(R, real)
             lam = 1j * omega
-            if self._fast:
+            if self._fast and self._degree == 1:
+                c0, c1 = C[..., 0], C[..., 1]
                 kappa = self._kappa(theta, lam)
                 Dr = self.method.factor(lam, self.ring.reaction_delay)
                 signs = branch_signs(lam, Dr, kappa, c0[:, 0, :], c1[:, 0, :])
@@ -252,24 +297,31 @@ class NeutralSolver:
                 m = hi.size
                 cands = self._candidates(omega, hi, g, (num[:m], den[:m]), (num[m:], den[m:]))
             else:
-                P0, P1 = self._branches_generic(theta, lam, h, c0, c1)
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    ab = np.linalg.eigvals(-np.linalg.solve(P1, P0))
-                im = np.where(np.isfinite(ab.imag), ab.imag, 1.0)
+                if self._fast:
+                    kappa = self._kappa(theta, lam)
+                    Dr = self.method.factor(lam, self.ring.reaction_delay)
+                    ab = self._branches_polynomial(lam, Dr, kappa, C)
+                else:
+                    P0, P1 = self._branches_generic(theta, lam, h, C)
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        ab = np.linalg.eigvals(-np.linalg.solve(P1, P0))
+                # branches at sigma < 0 are no parameter values and would cancel flips of the
+                # ones that are (the IDM's mirrored root often crosses in the same interval)
+                im = np.where(np.isfinite(ab.imag) & (ab.real > 0), ab.imag, 1.0)
                 s = np.prod(np.sign(im), axis=-1)
                 hi, g = np.nonzero((s[:, :-1] * s[:, 1:]) < 0)
                 one = np.ones_like(ab[hi, g])
                 cands = self._candidates(omega, hi, g, (ab[hi, g], one), (ab[hi, g + 1], one))
             pending.append((cands[0], np.full(cands[0].size, mi), *cands[1:]))
             if self.method.kind == "taylor":
-                anchor += self._count_polynomial(theta, h, c0, c1)
+                anchor += self._count_polynomial(theta, h)
             else:
-                anchor += self._count(theta, real, R, h, c0, c1)
+                anchor += self._count(theta, real, R, h, C)
             if progress is not None:
                 progress(mi + 1, len(self.modes))
-        for hi, mi, om, a, d in self._refine(c0, c1, *map(np.concatenate, zip(*pending))):
+        for hi, mi, om, s_, d in self._refine(C, *map(np.concatenate, zip(*pending))):
             weight = 2 if self._real_mode[mi] else 1
-            crossings[hi].append(Crossing(a, float(self.modes[mi]), om, weight * d))
+            crossings[hi].append(Crossing(s_ ** self._k, float(self.modes[mi]), om, weight * d))
         sets = [self._intervals(h[i], crossings[i], int(anchor[i])) for i in range(H)]
         return [StableSet(float(x), sets[i].intervals, sets[i].crossings, sets[i].unstable_at_a_max)
                 for x, i in zip(h_all, np.ravel(inverse))]
@@ -322,13 +374,13 @@ class NeutralSolver:
         om = omega[g] + t * (omega[g + 1] - omega[g])
         with np.errstate(all="ignore"):
             aa = ((n0 + t * dn) / (d0 + t * dd)).real
-        keep = np.isfinite(aa) & (aa > 1e-9 * self.a_max) & (aa < 1.5 * self.a_max + 1)
+        keep = np.isfinite(aa) & (aa > 1e-9 * self._s_max) & (aa < 1.5 * self._s_max + 1)
         step = omega[g + 1] - omega[g]
         return hi[keep], om[keep], aa[keep], step[keep]
 
-    def _det(self, theta, lam, a, hi, c0, c1):
-        """``det P(lam; a)`` for candidates (arrays over candidates; ``theta`` too)."""
-        pv = c0[hi] + a[:, None, None] * c1[hi]
+    def _det(self, theta, lam, s, hi, C):
+        """``det P(lam; sigma)`` for candidates (arrays over candidates; ``theta`` too)."""
+        pv = self._at(C[hi], s)
         if self._fast:
             K = self.ring.coupling_matrix(lam, theta, self.method)
             Dr = self.method.factor(lam, self.ring.reaction_delay)
@@ -343,28 +395,28 @@ class NeutralSolver:
                                                          partials=pv[k])[0])
         return out
 
-    def _newton_terms(self, theta, om, aa, hi, c0, c1):
-        """``g = det P(i omega; a)`` and its partial derivatives (central differences)."""
+    def _newton_terms(self, theta, om, aa, hi, C):
+        """``g = det P(i omega; sigma)`` and its partial derivatives (central differences)."""
         dw = 1e-7 * (1 + np.abs(om))
         da = 1e-7 * (1 + np.abs(aa))
         w5 = np.concatenate((om, om + dw, om - dw, om, om))
         a5 = np.concatenate((aa, aa, aa, aa + da, aa - da))
-        g = self._det(np.tile(theta, 5), 1j * w5, a5, np.tile(hi, 5), c0, c1).reshape(5, -1)
+        g = self._det(np.tile(theta, 5), 1j * w5, a5, np.tile(hi, 5), C).reshape(5, -1)
         return g[0], (g[1] - g[2]) / (2 * dw), (g[3] - g[4]) / (2 * da)
 
-    def _newton_step(self, theta, om, aa, hi, c0, c1):
-        """One Newton step in ``(omega, a)`` on the complex equation ``det P(i omega; a) = 0``."""
-        g, gw, ga = self._newton_terms(theta, om, aa, hi, c0, c1)
+    def _newton_step(self, theta, om, aa, hi, C):
+        """One Newton step in ``(omega, sigma)`` on the complex equation ``det P(i omega; sigma) = 0``."""
+        g, gw, ga = self._newton_terms(theta, om, aa, hi, C)
         with np.errstate(all="ignore"):
             det = gw.real * ga.imag - ga.real * gw.imag
             step_w = (-g.real * ga.imag + ga.real * g.imag) / det
             step_a = (-gw.real * g.imag + gw.imag * g.real) / det
         return step_w, step_a
 
-    def _refine(self, c0, c1, hi, mi, om0, aa0, grid_step):
-        """Newton in ``(omega, a)`` on ``det P(i omega; a) = 0`` for candidates of every mode.
+    def _refine(self, C, hi, mi, om0, aa0, grid_step):
+        """Newton in ``(omega, sigma)`` on ``det P(i omega; sigma) = 0`` for candidates of every mode.
 
-        Returns (h index, mode index, omega, a, direction) of each crossing.
+        Returns (h index, mode index, omega, sigma, direction) of each crossing.
         """
         if hi.size == 0:
             return []
@@ -376,7 +428,7 @@ class NeutralSolver:
             idx = np.flatnonzero(active)
             if idx.size == 0:
                 break
-            step_w, step_a = self._newton_step(theta[idx], om[idx], aa[idx], hi[idx], c0, c1)
+            step_w, step_a = self._newton_step(theta[idx], om[idx], aa[idx], hi[idx], C)
             bad = ~(np.isfinite(step_w) & np.isfinite(step_a))
             ok[idx[bad]] = False
             active[idx[bad]] = False
@@ -387,14 +439,15 @@ class NeutralSolver:
             active[good[done]] = False
         ok &= ~active  # converged
         # stayed in its bracket, in range, and off the trivial root lambda = 0 at a = 0
-        ok &= (np.abs(om - om0) < 4 * grid_step) & (aa > 1e-9 * self.a_max) & (aa <= self.a_max)
+        ok &= (np.abs(om - om0) < 4 * grid_step) & (aa > 1e-9 * self._s_max) & (aa <= self._s_max)
         ok &= ~real | (om > 1e-9)
         if not ok.any():
             return []
         hi, mi, om, aa = hi[ok], mi[ok], om[ok], aa[ok]
-        _, gw, ga = self._newton_terms(self.modes[mi], om, aa, hi, c0, c1)
+        _, gw, ga = self._newton_terms(self.modes[mi], om, aa, hi, C)
         with np.errstate(all="ignore"):
-            direction = np.sign((ga / gw).imag).astype(int)  # Re(dlambda/da) = Re(-i g_a / g_omega)
+            # Re(dlambda/dsigma) = Re(-i g_sigma / g_omega), of the sign of Re(dlambda/da)
+            direction = np.sign((ga / gw).imag).astype(int)
         # a crossing found from two neighbouring brackets is kept once
         order = np.lexsort((aa, om, mi, hi))
         hi, mi, om, aa, direction = hi[order], mi[order], om[order], aa[order], direction[order]
@@ -406,7 +459,7 @@ class NeutralSolver:
         return list(zip(hi[keep].tolist(), mi[keep].tolist(), om[keep].tolist(), aa[keep].tolist(),
                         direction[keep].tolist()))
 
-    def _count(self, theta, real, R, h, c0, c1) -> np.ndarray:
+    def _count(self, theta, real, R, h, C) -> np.ndarray:
         """Roots with ``Re lambda > 0`` at ``a_max`` per headway, by the argument principle.
 
         The path runs up the imaginary axis and back along the arc ``|lambda| = R`` in the right
@@ -424,9 +477,10 @@ class NeutralSolver:
         path = np.concatenate((1j * axis, R * np.exp(1j * phi)))
         if not real:
             path = np.append(path, path[0])
-        total = self._phase_change(theta, path, h, c0, c1)
+        pv = self._at(C, self._s_max)  # partials at a_max
+        total = self._phase_change(theta, path, h, pv)
         if real:  # the path starts a hair above 0, where the function is real: add that bit
-            start = self._phase(theta, path[:2], h, c0, c1)[:, 0]
+            start = self._phase(theta, path[:2], h, pv)[:, 0]
             total = total + (start - np.pi * np.round(start / np.pi))
         winding = (2 if real else 1) * total / (2 * np.pi)
         count = np.rint(-winding).astype(int)
@@ -434,7 +488,7 @@ class NeutralSolver:
             raise RuntimeError(f"argument-principle count did not resolve at theta={theta:g}")
         return count
 
-    def _count_polynomial(self, theta, h, c0, c1) -> np.ndarray:
+    def _count_polynomial(self, theta, h) -> np.ndarray:
         """Roots with ``Re lambda > 0`` at ``a_max`` from the eigenvalues of the matrix polynomial
         (first-order Taylor treatment, where the half-disk bound does not hold)."""
         out = np.zeros(len(h), dtype=int)
@@ -446,13 +500,13 @@ class NeutralSolver:
             out[i] = int(np.sum(r.real > 0))
         return out
 
-    def _phase_change(self, theta, path, h, c0, c1) -> np.ndarray:
+    def _phase_change(self, theta, path, h, pv) -> np.ndarray:
         """Continuous change of ``arg det P`` along ``path`` for every headway.
 
         Segments over which the phase turns by more than ``pi/4`` (a root close to the path)
         are subdivided, recursively, until every step is resolved.
         """
-        steps = _wrap(np.diff(self._phase(theta, path, h, c0, c1), axis=-1))
+        steps = _wrap(np.diff(self._phase(theta, path, h, pv), axis=-1))
         total = steps.sum(axis=-1)
         hi, k = np.nonzero(np.abs(steps) > np.pi / 4)
         z0, z1 = path[k], path[k + 1]
@@ -462,7 +516,7 @@ class NeutralSolver:
                 return total
             t = np.linspace(0.0, 1.0, 17)
             pts = z0[:, None] + t[None, :] * (z1 - z0)[:, None]
-            ph = self._phase_points(theta, pts.ravel(), np.repeat(hi, t.size), c0, c1).reshape(pts.shape)
+            ph = self._phase_points(theta, pts.ravel(), np.repeat(hi, t.size), pv).reshape(pts.shape)
             sub = _wrap(np.diff(ph, axis=-1))
             bad = np.abs(sub) > np.pi / 4
             np.add.at(total, hi, np.where(bad, 0.0, sub).sum(axis=-1))
@@ -470,46 +524,47 @@ class NeutralSolver:
             hi, z0, z1 = hi[r], pts[r, c], pts[r, c + 1]
         raise RuntimeError(f"phase of the characteristic function unresolved at theta={theta:g}")
 
-    def _phase(self, theta, path, h, c0, c1) -> np.ndarray:
-        """``arg det P`` at ``a_max`` along ``path`` for every headway, shape ``(H, len(path))``.
+    def _phase(self, theta, path, h, pv) -> np.ndarray:
+        """``arg det P`` with the partials ``pv`` (at ``a_max``) along ``path`` for every headway,
+        shape ``(H, len(path))``.
 
         At ``theta = 0`` the translation root is deflated: the phase is that of ``det P / lambda``.
         """
-        a = self.a_max
         if self._fast:
             kappa = self._kappa(theta, path)
             Dr = self.method.factor(path, self.ring.reaction_delay)
-            phase = phase_sum(path, Dr, kappa, c0[:, 0, :], c1[:, 0, :], a)
+            phase = phase_sum(path, Dr, kappa, pv[:, 0, :], np.zeros_like(pv[:, 0, :]), 0.0)
         else:
             phase = np.empty((len(h), path.size))
             for i, x in enumerate(h):
-                P = self.ring.mode_matrix(path, theta, x, a, self.method, partials=c0[i] + a * c1[i])
+                P = self.ring.mode_matrix(path, theta, x, self.a_max, self.method, partials=pv[i])
                 phase[i] = np.angle(np.linalg.det(P))
         return phase if theta != 0.0 else phase - np.angle(path)[None, :]
 
-    def _phase_points(self, theta, lam, hi, c0, c1) -> np.ndarray:
+    def _phase_points(self, theta, lam, hi, pv) -> np.ndarray:
         """``arg det P`` (deflated at ``theta = 0``) at points ``lam`` for headways ``hi``."""
-        a = self.a_max
         if self._fast:
-            num, den = self._factors(lam, self._kappa(theta, lam), c0[hi], c1[hi])
-            phase = np.angle(num - a * den).sum(axis=-1)
+            num, _ = self._factors(lam, self._kappa(theta, lam), pv[hi], pv[hi])
+            phase = np.angle(num).sum(axis=-1)
         else:
             phase = np.array([np.angle(np.linalg.det(self.ring.mode_matrix(
-                lam[k:k + 1], theta, 0.0, a, self.method, partials=c0[i] + a * c1[i])[0]))
+                lam[k:k + 1], theta, 0.0, self.a_max, self.method, partials=pv[i])[0]))
                 for k, i in enumerate(hi)])
         return phase if theta != 0.0 else phase - np.angle(lam)
 
     def crossing_at(self, h: float, theta: float, omega0: float, a0: float) -> tuple[float, float] | None:
-        """Newton-refine a crossing of mode ``theta`` near ``(omega0, a0)`` at headway ``h``."""
-        c0, c1 = self._affine(np.array([float(h)]))
-        th, om, aa, hi = np.array([theta]), np.array([omega0]), np.array([a0]), np.array([0])
+        """Newton-refine a crossing of mode ``theta`` near ``(omega0, a0)`` at headway ``h``;
+        returns ``(omega, a)`` or ``None``."""
+        C = self._coefficients(np.array([float(h)]))
+        th, om, hi = np.array([theta]), np.array([omega0]), np.array([0])
+        ss = np.array([a0 ** (1.0 / self._k)])
         for _ in range(30):
-            sw, sa = self._newton_step(th, om, aa, hi, c0, c1)
+            sw, sa = self._newton_step(th, om, ss, hi, C)
             if not (np.isfinite(sw[0]) and np.isfinite(sa[0])):
                 return None
-            om, aa = om + sw, aa + sa
-            if abs(sw[0]) + abs(sa[0]) < 1e-13 * (1 + abs(om[0]) + abs(aa[0])):
-                return float(om[0]), float(aa[0])
+            om, ss = om + sw, ss + sa
+            if abs(sw[0]) + abs(sa[0]) < 1e-13 * (1 + abs(om[0]) + abs(ss[0])):
+                return float(om[0]), float(ss[0]) ** self._k
         return None
 
     def envelope(self, h: float, crossing: Crossing, bracket: tuple[float, float], sense: int) -> float:
