@@ -47,8 +47,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--list-scenarios", action="store_true", help="list the paper's scenarios and exit")
     g.add_argument("--a", type=float, default=0.6, help="sensitivity a, 1/s [0.6]")
     g.add_argument("--p", type=float, default=0.3, help="smoothing factor p (two-way) [0.3]")
-    g.add_argument("--ovf", type=_floats3, default=(7.0, 37.0, 20.0), metavar="HS,HF,VF",
-                   help="cosine OVF h_s,h_f (m), v_f (m/s) [7,37,20]")
+    g.add_argument("--base", default="ovm", metavar="{ovm,fvdm,idm,FILE}",
+                   help="base car-following law: OVM, full velocity difference model, intelligent "
+                        "driver model, or a model file (.toml or .py; see docs/own-model.md) [ovm]")
+    g.add_argument("--base-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a parameter of the base law, e.g. T=1.2 (repeatable)")
+    g.add_argument("--ovf", type=_floats3, default=None, metavar="HS,HF,VF",
+                   help="cosine OVF of the OVM/FVDM: h_s, h_f (m), v_f (m/s) [7,37,20]")
     g = p.add_argument_group("delays")
     g.add_argument("--delay", type=float, default=None, help="forward communication delay tau_f, s [0]")
     g.add_argument("--delay-bwd", type=float, default=None, help="backward delay tau_b, s [= --delay]")
@@ -94,12 +99,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace):
     """The :class:`~simulate.RingConfig` the arguments describe (``ValueError`` if invalid)."""
-    from stability import Arrangement, CosineOVF, PlatoonModel, ovm, parse_arrangement
+    from stability import Arrangement, CosineOVF, PlatoonModel, parse_arrangement
+    from stability.models import resolve_base
 
     from .config import DelayNoise, Perturbation, RingConfig
     from .scenarios import scenario
 
-    base = ovm(CosineOVF(*args.ovf))
+    base = resolve_base(args.base, args.base_param, None if args.ovf is None else CosineOVF(*args.ovf))
     noise_kind = args.delay_noise
     if args.scenario:
         sc = scenario(args.scenario)

@@ -78,6 +78,11 @@ class CarFollowingModel:
         if self.headway_range is not None and not self.headway_range[1] > self.headway_range[0]:
             raise ValueError(f"headway_range needs min < max, got {self.headway_range}")
 
+    def __reduce__(self):
+        # rebuilt from the fields: the compiled caches (lambdified functions) do not pickle
+        return (type(self), (self.acceleration, dict(self.parameters), self.name, self.ovf,
+                             self.template, self.headway_range))
+
     @property
     def default_headway_range(self) -> tuple[float, float]:
         """Headways (m) a stability map scans by default (see ``headway_range``)."""

@@ -47,8 +47,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reaction time of every vehicle in s: the whole law acts on the delayed state")
     g.add_argument("--delay-method", default="exact", metavar="{exact,pade:K,taylor}",
                    help="exact (transcendental; default), Pade [K/K], or the paper's first-order Taylor")
-    g.add_argument("--ovf", nargs=3, type=float, default=[7.0, 37.0, 20.0], metavar=("HS", "HF", "VF"),
-                   help="cosine optimal velocity function h_s, h_f (m), v_f (m/s); default 7 37 20")
+    g.add_argument("--base", default="ovm", metavar="{ovm,fvdm,idm,FILE}",
+                   help="base car-following law of every vehicle: the OVM (default), the full velocity "
+                        "difference model, the intelligent driver model, or a model file (.toml or .py; "
+                        "see docs/own-model.md)")
+    g.add_argument("--base-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a parameter of the base law, e.g. T=1.2 or lambda_dv=0.3 (repeatable)")
+    g.add_argument("--ovf", nargs=3, type=float, default=None, metavar=("HS", "HF", "VF"),
+                   help="cosine optimal velocity function of the OVM/FVDM: h_s, h_f (m), v_f (m/s); "
+                        "default 7 37 20")
     s = ap.add_argument_group("scan")
     s.add_argument("--h", type=float, nargs="+", default=None, metavar="H", help="headway(s) in m")
     s.add_argument("--h-range", type=float, nargs=2, default=None, metavar=("MIN", "MAX"),
@@ -111,13 +118,13 @@ def _check(args) -> None:
         raise UsageError("--latex goes with --criterion")
 
 
-def _headways(args, ovf) -> np.ndarray:
+def _headways(args, base) -> np.ndarray:
     if args.h is not None:
         return np.asarray(args.h, dtype=float)
-    lo, hi = args.h_range if args.h_range is not None else (ovf.h_s, ovf.h_f)
+    lo, hi = args.h_range if args.h_range is not None else base.default_headway_range
     if not hi > lo:
         raise UsageError(f"--h-range needs MIN < MAX, got {lo:g} {hi:g}")
-    if args.h_range is None:  # the open interval: V' = 0 at both ends
+    if args.h_range is None:  # the open interval: the steady state degenerates at both ends
         return np.linspace(lo, hi, args.h_points + 2)[1:-1]
     return np.linspace(lo, hi, args.h_points)
 
@@ -139,15 +146,20 @@ def _table(sm, rows_max: int = 15) -> str:
     theorem = sm.theorem_label or "no printed theorem"
     for curve in sm.curves:
         out.write(f"\ndelay t_df = {curve.delay:g} s, t_db = {curve.delay_bwd:g} s\n")
-        out.write(f"{'h (m)':>8} {'V_prime':>8}  {'stable a (exact)':<30} {'theorem':>8} {'longwave':>8}\n")
         pts = curve.points
+        ww = any(pt.wilson_ward is not None for pt in pts)
+        out.write(f"{'h (m)':>8} {'V_prime':>8}  {'stable a (exact)':<30} {'theorem':>8} {'longwave':>8}"
+                  + (f" {'W&W':>8}" if ww else "") + "\n")
         step = max(1, int(np.ceil(len(pts) / rows_max)))
         for pt in pts[::step]:
-            out.write(f"{pt.h:8.3f} {pt.slope:8.4f}  {_fmt_intervals(pt.stable_a):<30} "
-                      f"{_fmt(pt.theorem):>8} {_fmt(pt.longwave):>8}\n")
+            out.write(f"{pt.h:8.3f} {_fmt(pt.slope):>8}  {_fmt_intervals(pt.stable_a):<30} "
+                      f"{_fmt(pt.theorem):>8} {_fmt(pt.longwave):>8}"
+                      + (f" {_fmt(pt.wilson_ward):>8}" if ww else "") + "\n")
         if step > 1:
             out.write(f"(every {step}th of {len(pts)} headways; --format csv or json for all)\n")
-    out.write(f"\ntheorem: {theorem}; longwave: derived lambda_2 > 0 boundary\n")
+    out.write(f"\ntheorem: {theorem}; longwave: derived lambda_2 > 0 boundary"
+              + ("; W&W: Wilson & Ward 2011 test" if any(pt.wilson_ward is not None for c in sm.curves
+                                                          for pt in c.points) else "") + "\n")
     for note in sm.notes:
         out.write(f"note: {note}\n")
     return out.getvalue()
@@ -156,23 +168,26 @@ def _table(sm, rows_max: int = 15) -> str:
 def _csv(sm) -> str:
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
-    w.writerow(["delay", "delay_bwd", "h", "V_prime", "interval", "a_lo", "a_hi", "theorem", "longwave"])
+    w.writerow(["delay", "delay_bwd", "h", "V_prime", "interval", "a_lo", "a_hi", "theorem", "longwave",
+                "wilson_ward"])
     for curve in sm.curves:
         for pt in curve.points:
             ivs = pt.stable_a or [(None, None)]
             for k, (lo, hi) in enumerate(ivs):
-                w.writerow([curve.delay, curve.delay_bwd, pt.h, pt.slope, k if pt.stable_a else "",
+                w.writerow([curve.delay, curve.delay_bwd, pt.h, "" if pt.slope is None else pt.slope,
+                            k if pt.stable_a else "",
                             "" if lo is None else lo, "" if hi is None else hi,
                             "" if pt.theorem is None else pt.theorem,
-                            "" if pt.longwave is None else pt.longwave])
+                            "" if pt.longwave is None else pt.longwave,
+                            "" if pt.wilson_ward is None else pt.wilson_ward])
     return out.getvalue()
 
 
 def _criterion(model, arrangement, latex: bool) -> dict:
-    from .criteria import LongWaveCriterion, printed_criterion
+    from .criteria import LongWaveCriterion, printed_criterion, wilson_ward_expression
     import sympy as sp
 
-    from .symbols import Vp, p
+    from .symbols import Vp, a, p
 
     pc = printed_criterion(model, arrangement)
     printed = None
@@ -186,35 +201,40 @@ def _criterion(model, arrangement, latex: bool) -> dict:
             printed = 2 * Vp / ((1 + 2 * p) * (N - 2 * td * Vp))
             if pc.label.endswith("(p = 0)"):
                 printed = printed.subs(p, 0)
-    lw = LongWaveCriterion(model, arrangement)
     show = sp.latex if latex else sp.sstr
-    return {
+    out = {
         "printed_theorem": pc.label if pc else None,
         "printed_condition": None if printed is None else f"a > {show(printed)}",
-        "lambda1": show(lw.lambda1),
-        "lambda2": show(lw.lambda2),
-        "derived_condition": "lambda_2 > 0" + ("" if not lw.critical else
-                                               "  <=>  a > " + " or ".join(show(c) for c in lw.critical)),
+        "lambda1": None, "lambda2": None,
+        "derived_condition": "lambda_2 > 0 (numeric expansion; the law's partials vary with h and v "
+                             "beyond V'(h), so no closed form is printed)",
+        "wilson_ward_condition": f"{show(wilson_ward_expression(model.base))} > 0",
     }
+    if all(d.free_symbols <= {a, Vp} for d in model.base.symbolic_partials):
+        lw = LongWaveCriterion(model, arrangement)
+        out.update(lambda1=show(lw.lambda1), lambda2=show(lw.lambda2),
+                   derived_condition="lambda_2 > 0" + ("" if not lw.critical else "  <=>  a > "
+                                                       + " or ".join(show(c) for c in lw.critical)))
+    return out
 
 
 def run(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
     from .arrangement import Arrangement, parse_arrangement
-    from .base import ovm
     from .maps import stability_map
+    from .models import resolve_base
     from .ovf import CosineOVF
     from .platoon import PlatoonModel
 
     _check(args)
-    ovf = CosineOVF(*args.ovf)
+    base = resolve_base(args.base, args.base_param, None if args.ovf is None else CosineOVF(*args.ovf))
     arrangement = (parse_arrangement(args.arrangement) if args.arrangement is not None
                    else Arrangement.uniform(4 if args.N is None else args.N))
-    model = PlatoonModel(args.model, base=ovm(ovf), p=args.p, delay=args.delay[0],
+    model = PlatoonModel(args.model, base=base, p=args.p, delay=args.delay[0],
                          delay_bwd=args.delay_bwd, delay_target=args.delay_target,
                          reaction_delay=args.reaction_delay)
-    h = _headways(args, ovf)
+    h = _headways(args, base)
     t0 = time.perf_counter()
     progress = None
     if not args.quiet:
@@ -234,9 +254,11 @@ def run(argv: Sequence[str] | None = None) -> int:
         if crit is not None:
             print("printed theorem :", crit["printed_theorem"] or "none for this configuration",
                   "" if crit["printed_condition"] is None else f"-> {crit['printed_condition']}")
-            print("derived lambda_1:", crit["lambda1"])
-            print("derived lambda_2:", crit["lambda2"])
+            if crit["lambda1"] is not None:
+                print("derived lambda_1:", crit["lambda1"])
+                print("derived lambda_2:", crit["lambda2"])
             print("derived criterion:", crit["derived_condition"])
+            print("Wilson & Ward (identical undelayed vehicles):", crit["wilson_ward_condition"])
             print()
         sys.stdout.write(_table(sm))
     if not args.no_plot:

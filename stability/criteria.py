@@ -351,7 +351,7 @@ def wilson_ward_expression(base: CarFollowingModel) -> sp.Expr:
     -V'*a + a**2/2
     """
     fh, fdv, fv = base.symbolic_partials
-    return sp.expand(fv**2 / 2 - fdv * fv - fh)
+    return fv**2 / 2 - fdv * fv - fh
 
 
 def wilson_ward_critical(base: CarFollowingModel, headway: float, a_max: float = 5.0) -> float | None:

@@ -17,8 +17,10 @@ compiles it, so a law defined once is analysed and simulated consistently.
 
 from __future__ import annotations
 
+import inspect
 import runpy
 import tomllib
+from tokenize import TokenError
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -115,10 +117,13 @@ def base_model(name: str, **params: float) -> CarFollowingModel:
     if key not in BASE_MODELS:
         raise ValueError(f"unknown base model {name!r}: expected one of {', '.join(BASE_MODELS)} "
                          f"or a model file (.toml or .py)")
-    try:
-        return BASE_MODELS[key](**params)
-    except TypeError as exc:
-        raise ValueError(f"bad parameter for base model {name!r}: {exc}") from None
+    factory = BASE_MODELS[key]
+    allowed = list(inspect.signature(factory).parameters)
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise ValueError(f"base model {key!r} has no parameter {', '.join(unknown)}: expected "
+                         f"{', '.join(x for x in allowed if x != 'V')}")
+    return factory(**params)
 
 
 def _ovf(spec: str | Mapping[str, Any] | OptimalVelocity | None) -> OptimalVelocity:
@@ -169,7 +174,7 @@ def model_from_expression(acceleration: str | sp.Expr, parameters: Mapping[str, 
     if isinstance(acceleration, str):
         try:
             expr = sp.parse_expr(acceleration, local_dict=local)
-        except (SyntaxError, TypeError, ValueError) as exc:
+        except (SyntaxError, TypeError, ValueError, TokenError) as exc:
             raise ValueError(f"cannot read the acceleration {acceleration!r}: {exc}") from None
     else:
         expr = sp.sympify(acceleration)

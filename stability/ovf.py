@@ -6,7 +6,7 @@ Each function is a SymPy expression in the headway symbol :data:`stability.base.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Callable
 
 import numpy as np
@@ -39,6 +39,10 @@ class OptimalVelocity:
         object.__setattr__(
             self, "_dV", sp.lambdify(_h, sp.diff(self.expression, _h), "numpy")
         )
+
+    def __reduce__(self):
+        # rebuilt from the constructor's fields: the lambdified functions do not pickle
+        return (type(self), tuple(getattr(self, f.name) for f in fields(self) if f.init))
 
     def __call__(self, headway):
         """``V(h)`` in m/s (NumPy broadcasting)."""
