@@ -1,7 +1,7 @@
 """Cross-validation of the two engines: simulated linear growth rates against predicted roots.
 
 For each configuration the ring is simulated with the nonlinear modifications off
-(:meth:`RingConfig.linear`) from a small perturbation (``1e-3`` m and m/s), and the growth or
+(:meth:`.RingConfig.linear`) from a small perturbation (``1e-3`` m and m/s), and the growth or
 decay rate is measured as the least-squares slope of ``log ||u(t)||`` over a window after the
 transients, where ``u`` stacks the headway deviations and the speed deviations of all vehicles
 (both unaffected by the translation of the whole ring). The prediction is the rightmost root of
@@ -136,6 +136,7 @@ class ComparisonTable:
 
     @property
     def all_agree(self) -> bool:
+        """Every row agrees within its tolerances."""
         return all(r.agrees for r in self.rows)
 
     def to_dicts(self) -> list[dict]:

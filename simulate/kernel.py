@@ -1,4 +1,4 @@
-"""Compiled time-stepping kernels: the source of :mod:`simulate._kernel_source` around a base law.
+"""Compiled time-stepping kernels: the source of ``simulate._kernel_source`` around a base law.
 
 The kernel knows nothing about platoons: every vehicle's law arrives as a table of weighted
 headway terms (built by :mod:`simulate.ring` from :meth:`stability.PlatoonModel.laws`) and the

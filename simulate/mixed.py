@@ -103,6 +103,7 @@ def mixed_autonomy_table(h: float = 22.0, a: float = 0.6, a_max: float = 5.0,
 
 
 def format_mixed_table(rows: Sequence[MixedRow], a: float = 0.6) -> str:
+    """The rows as a fixed-width text table (``a``: the sensitivity of the growth-rate column)."""
     head = (f"{'case':<19} {'HDVs':>4} {'platoons (multiset)':<20} {f'maxRe(a={a:g})':>14} "
             f"{'critical a':>10} {'order':>8}  paper")
     lines = [head, "-" * len(head)]
@@ -115,6 +116,7 @@ def format_mixed_table(rows: Sequence[MixedRow], a: float = 0.6) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Command line ``platoon-mixed``: print the table of the paper's mixes; returns the exit code."""
     ap = argparse.ArgumentParser(prog="python -m simulate.mixed", description=__doc__.split("\n")[0])
     ap.add_argument("--a", type=float, default=0.6)
     ap.add_argument("--h", type=float, default=22.0)

@@ -120,6 +120,7 @@ def scenario_summary(names: Sequence[str] | None = None, seeds: Sequence[int] = 
 
 
 def format_summary(rows: Sequence[ScenarioRow]) -> str:
+    """The scenario rows as a fixed-width text table."""
     head = (f"{'scenario':<20} {'figure':<20} {'maxRe lambda':>12} {'settled':>8} {'t_settle':>9} "
             f"{'spread (m)':>10} {'coll':>5}  paper")
     lines = [head, "-" * len(head)]
@@ -243,6 +244,7 @@ def reproduce(outdir: str | Path, quick: bool = False, seeds: Sequence[int] = (0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Command line ``platoon-reproduce OUTDIR``: the figures and the summary; returns the exit code."""
     ap = argparse.ArgumentParser(prog="python -m simulate.reproduce", description=__doc__.split("\n")[0])
     ap.add_argument("outdir")
     ap.add_argument("--quick", action="store_true", help="T = 400 s and coarse maps (CI)")

@@ -100,7 +100,7 @@ class Scenario:
     delay_noise: DelayNoise | None = None
 
     def config(self, **changes: Any) -> RingConfig:
-        """The paper's run of this scenario (any :class:`RingConfig` field overridable)."""
+        """The paper's run of this scenario (any :class:`.RingConfig` field overridable)."""
         kw: dict[str, Any] = dict(model=self.model, arrangement=self.arrangement,
                                   delay_noise=self.delay_noise)
         kw.update(changes)

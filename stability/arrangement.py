@@ -68,6 +68,7 @@ class Arrangement:
 
     @property
     def hdv_count(self) -> int:
+        """Human-driven vehicles in one cell."""
         return sum(1 for pl in self.platoons if not pl.cav)
 
     @property

@@ -70,10 +70,12 @@ class DelayMethod:
 
     @property
     def label(self) -> str:
+        """The spec that :meth:`parse` reads back (``exact``, ``taylor``, ``pade:K``)."""
         return f"pade:{self.order}" if self.kind == "pade" else self.kind
 
     @property
     def is_exact(self) -> bool:
+        """The delay factor is ``exp(-lambda tau)`` itself (no rational approximation)."""
         return self.kind == "exact"
 
     def factor(self, lam, tau: float):

@@ -37,6 +37,7 @@ class Equilibrium:
 
     @property
     def mean_headway(self) -> float:
+        """Mean of the cell's headways, m."""
         return float(np.mean(self.headways))
 
     def positions(self, cells: int) -> np.ndarray:

@@ -2,13 +2,13 @@
 
 Around the steady state, write ``x_j(t) = x*_j(t) + xi_j e^{lambda t}``. Each vehicle's law
 (:mod:`stability.platoon`) is linearized with SymPy: every effective headway ``H_k`` is a
-linear expression in delayed positions, and the chain rule gives
+linear expression in delayed positions, and the chain rule gives::
 
     delta x_i'' = sum_k w_k [f_h dH_k + f_dv d(dH_k/dt)] + f_v delta v_i       (at t - tau_r).
 
 The ring is ``m`` copies of a cell of ``n`` vehicles, so the linear system is block-circulant;
 the Fourier mode ``xi_{c+1} = e^{i theta} xi_c`` of the cells reduces it to one ``n x n``
-matrix function per mode,
+matrix function per mode, ::
 
     P(lambda, theta) = lambda^2 I - E(tau_r) [ F_v lambda + sum_e c_e lambda^{s_e} E(tau_e) e^{i theta m_e} ],
 
@@ -111,6 +111,7 @@ class DelaySystem:
 
     @property
     def dimension(self) -> int:
+        """Size of the state ``u`` (``2n``)."""
         return self.matrices[0].shape[0]
 
     def characteristic_matrix(self, lam) -> np.ndarray:
@@ -205,6 +206,7 @@ class LinearRing:
 
     @property
     def reaction_delay(self) -> float:
+        """The model's reaction time ``tau_r``, s."""
         return float(self.model.reaction_delay)
 
     @cached_property
@@ -347,7 +349,7 @@ class LinearRing:
                              method: DelayMethod | str = "exact") -> sp.Matrix:
         """``P(lambda, theta)`` as a SymPy matrix in ``lambda``, ``theta``, ``a``, ``V'``, ``p``, delays.
 
-        The base law's partials come from :attr:`CarFollowingModel.symbolic_partials`.
+        The base law's partials come from :attr:`.CarFollowingModel.symbolic_partials`.
         """
         if not self.common_point:
             raise ValueError("symbolic mode matrices are available for delays on whole headways")

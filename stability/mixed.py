@@ -15,7 +15,7 @@ the linearized law of vehicle ``i`` is ``D_{k_i} xi_i = (c / k_i) xi_{target(i)}
 ``diag(D_{k_i}) - (c / k_i) E_{i, target(i)}`` is that of a functional graph with a single
 cycle: the leaders, the HDVs and the tails of the platoons of size ``>= 2``; the other
 followers hang off it. Its determinant is (Laplace expansion along the tree vehicles, then the
-determinant of a diagonal-minus-weighted-cycle matrix, ``prod d - prod w``)
+determinant of a diagonal-minus-weighted-cycle matrix, ``prod d - prod w``) ::
 
     chi(lam) = prod_p prod_{k=1}^{n_p - 2} D_k(lam)
                * [ prod_p L_p(lam) - prod_p W_p(lam) ],
@@ -239,6 +239,7 @@ class OrderCheck:
 
     @property
     def growth_rate_range(self) -> float:
+        """Spread (max - min) of ``growth_rates``, 1/s."""
         return float(max(self.growth_rates) - min(self.growth_rates))
 
 

@@ -1,6 +1,6 @@
 """Optimal velocity functions ``V(h)``: the paper's cosine OVF and Bando's tanh OVF.
 
-Each function is a SymPy expression in the headway symbol :data:`stability.base.h`
+Each function is a SymPy expression in the headway symbol :data:`stability.symbols.h`
 (the single definition), with NumPy evaluation and the derivative derived from it.
 """
 
@@ -57,7 +57,7 @@ class OptimalVelocity:
 
 @dataclass(frozen=True)
 class CosineOVF(OptimalVelocity):
-    """The paper's optimal velocity function (eq. ``ch3_ovf1``).
+    """The paper's optimal velocity function (equation ``ch3_ovf1``).
 
     ``V(h) = v_f/2 (1 - cos(pi (h - h_s)/(h_f - h_s)))`` for ``h_s <= h <= h_f``,
     0 below ``h_s`` and ``v_f`` above ``h_f``.

@@ -2,7 +2,7 @@
 
 * No delay, Pade or Taylor treatment: the mode's characteristic function is a rational
   function; its roots are the eigenvalues of a companion linearization of the matrix polynomial
-  :meth:`LinearRing.matrix_polynomial` (Pade poles, which may appear there, are removed).
+  :meth:`.LinearRing.matrix_polynomial` (Pade poles, which may appear there, are removed).
 * Exact delays: the quasi-polynomial's rightmost roots are first approximated by a Chebyshev
   spectral discretization of the mode's delay system (:func:`stability.spectral.spectral_eigenvalues`)
   and then refined by Newton's method on ``det P(lambda)`` itself.
@@ -45,6 +45,7 @@ class ModeRoots:
 
     @property
     def rightmost(self) -> complex:
+        """The rightmost root (``roots[0]``)."""
         return complex(self.roots[0])
 
 

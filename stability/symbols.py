@@ -24,13 +24,15 @@ v = sp.Symbol("v", real=True)
 a = sp.Symbol("a", positive=True)
 #: Smoothing factor for the platoon behind (two-way connection).
 p = sp.Symbol("p", nonnegative=True)
-#: Forward and backward inter-platoon communication delays, s.
+#: Forward inter-platoon communication delay (from the platoon ahead), s.
 tau_f = sp.Symbol("tau_f", nonnegative=True)
+#: Backward inter-platoon communication delay (from the platoon behind), s.
 tau_b = sp.Symbol("tau_b", nonnegative=True)
 #: Driver (or controller) reaction time: the whole law acts on the delayed state, s.
 tau_r = sp.Symbol("tau_r", nonnegative=True)
-#: Characteristic exponent and Fourier mode angle of the linearized ring.
+#: Characteristic exponent of the linearized ring.
 lam = sp.Symbol("lambda")
+#: Fourier mode angle of the linearized ring (phase shift from one cell to the next).
 theta = sp.Symbol("theta", real=True)
 #: Slope ``V'(h)`` of the optimal velocity function at the equilibrium, 1/s.
 Vp = sp.Symbol("V'", positive=True)
