@@ -35,7 +35,7 @@ from .symbols import lam as lam_sym
 from .symbols import p as p_sym
 from .symbols import tau_b, tau_f, tau_r, theta as theta_sym
 
-__all__ = ["LinearRing", "DelaySystem", "F_h", "F_dv", "F_v"]
+__all__ = ["LinearRing", "DelaySystem", "Couplings", "F_h", "F_dv", "F_v"]
 
 #: Partial derivatives of the base law at the equilibrium, as symbols.
 F_h, F_dv, F_v = sp.symbols("f_h f_Delta_v f_v")
@@ -121,6 +121,38 @@ class DelaySystem:
         for lag, B in zip(self.lags, self.matrices):
             out = out - np.exp(-lam * lag)[..., None, None] * B
         return out
+
+
+@dataclass(frozen=True, eq=False)
+class Couplings:
+    """The linearized laws of one cell as a flat list of couplings (numbers, not symbols).
+
+    Coupling ``e`` contributes to the acceleration of cell vehicle ``row[e]`` of cell ``c``:
+
+        delta x''_{row, c}(t) += coefficient[e] * (d/dt)^order[e] delta x_{col, c + shift}(t - lag[e] - tau_r),
+
+    so ``order`` 0 reads a position and 1 a speed, and ``shift`` counts cells ahead (``+``) or
+    behind (``-``). Self-couplings (``col == row``, ``shift == 0``) include the ``f_v`` term.
+    Couplings whose partial derivative vanishes at this point are kept, with coefficient 0.
+
+    Attributes
+    ----------
+    row, col, shift, order : ndarray of int
+    lag : ndarray of float
+        Communication delay of the coupling, s (the reaction time comes on top).
+    coefficient : ndarray of float
+        Weight times the base law's partial derivative at the linearization point.
+    reaction_delay : float
+        ``tau_r``, s: delays every coupling of every vehicle.
+    """
+
+    row: np.ndarray
+    col: np.ndarray
+    shift: np.ndarray
+    lag: np.ndarray
+    order: np.ndarray
+    coefficient: np.ndarray
+    reaction_delay: float
 
 
 class LinearRing:
@@ -221,6 +253,25 @@ class LinearRing:
         eq = equilibrium(self.model, self.arrangement, float(h), float(a))
         hs = term_headways(self.model, self.laws, eq.headways, eq.speed)
         return np.array([base.partials(hs[q][k], float(a), speed=eq.speed) for q, k in self._term_points])
+
+    def couplings(self, h: float, a: float) -> Couplings:
+        """The couplings of :meth:`mode_matrix` at headway ``h`` and sensitivity ``a``.
+
+        The same numbers the mode matrix is assembled from, for consumers that need the
+        vehicles' equations one coupling at a time (transfer functions, state-space models).
+
+        Examples
+        --------
+        >>> from stability import PlatoonModel, Arrangement, LinearRing
+        >>> c = LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1)).couplings(22.0, 0.6)
+        >>> [(int(s), int(o), round(float(k), 6))       # the OVM has f_dv = 0: skip those
+        ...  for s, o, k in zip(c.shift, c.order, c.coefficient) if k != 0]
+        [(0, 1, -0.6), (0, 0, -0.628319), (1, 0, 0.628319)]
+        """
+        pv = self.partial_values(h, a)
+        return Couplings(self._row.copy(), self._col.copy(), self._shift.copy(), self._lag.copy(),
+                         self._kind.copy(), self._factor * pv[self._point, self._partial],
+                         self.reaction_delay)
 
     def coupling_matrix(self, lam, theta, method: DelayMethod | str = "exact") -> np.ndarray:
         """The coupling matrix ``K(lambda, theta)`` (common-point case).
