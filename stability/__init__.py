@@ -5,12 +5,15 @@ from .base import CarFollowingModel, ovm
 from .criteria import LongWaveCriterion, printed_criterion, theorem1, theorem2
 from .delays import DelayMethod
 from .equilibrium import Equilibrium, equilibrium
-from .linear import DelaySystem, LinearRing
+from .linear import Couplings, DelaySystem, LinearRing
 from .maps import StabilityMap, stability_map
 from .neutral import NeutralSolver, StableSet
 from .ovf import CosineOVF, OptimalVelocity, TanhOVF
 from .platoon import CONNECTIONS, PlatoonModel, Term, VehicleLaw
 from .roots import mode_roots, rightmost_root, ring_modes
+from .state_space import pade_realization, ring_state_space, string_state_space
+from .string_stability import (OpenString, PeakGain, head_to_tail_response, head_to_tail_transfer,
+                               leader_response, leader_transfer, peak_gain)
 
 __all__ = [
     "Arrangement", "Platoon", "parse_arrangement",
@@ -18,10 +21,13 @@ __all__ = [
     "LongWaveCriterion", "printed_criterion", "theorem1", "theorem2",
     "DelayMethod",
     "Equilibrium", "equilibrium",
-    "DelaySystem", "LinearRing",
+    "Couplings", "DelaySystem", "LinearRing",
     "StabilityMap", "stability_map",
     "NeutralSolver", "StableSet",
     "CosineOVF", "OptimalVelocity", "TanhOVF",
     "CONNECTIONS", "PlatoonModel", "Term", "VehicleLaw",
     "mode_roots", "rightmost_root", "ring_modes",
+    "pade_realization", "ring_state_space", "string_state_space",
+    "OpenString", "PeakGain", "head_to_tail_response", "head_to_tail_transfer",
+    "leader_response", "leader_transfer", "peak_gain",
 ]
