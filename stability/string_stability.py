@@ -797,6 +797,8 @@ def peak_gain(model: PlatoonModel | str, arrangement: Arrangement | str | int, h
         extra_g.append(val)
         if val > best_g:
             best_w, best_g = w, val
+    if best_g <= g0 * (1 + 8 * np.finfo(float).eps):  # rounding above |G(0)| is not a peak
+        best_w, best_g = 0.0, g0
     # c2 and c4 are compared with the laws' own time scale
     tol2, tol4 = rtol / scale**2, rtol / scale**4
     low_growth = c2 > tol2 or (abs(c2) <= tol2 and c4 > tol4)
