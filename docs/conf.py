@@ -78,14 +78,6 @@ html_static_path: list[str] = []
 html_theme_options = {"description": "Linear stability and simulation of multi-platoon car-following"}
 
 
-# Docstring fixes waiting in files that are being edited elsewhere: remove an entry once its
-# source is fixed (on a fixed docstring an entry changes nothing).
-_PENDING_NITPICKS = [
-    ("py:meth", "equilibrium"),  # stability/platoon.py, PlatoonModel.delay_target
-]
-_PENDING_FORMULA_BLOCKS = {"simulate.ring", "stability.criteria"}  # module docstrings
-nitpick_ignore = list(_PENDING_NITPICKS)
-
 _PACKAGES = ("stability", "simulate")
 
 
@@ -163,21 +155,6 @@ def _factory_defaults(app, what, name, obj, options, signature, return_annotatio
     return signature, return_annotation
 
 
-def _pending_formula_blocks(app, what, name, obj, options, lines):
-    """Render an indented formula block after a paragraph as a literal block (``::``)."""
-    if what != "module" or name not in _PENDING_FORMULA_BLOCKS:
-        return
-
-    def indent(s):
-        return len(s) - len(s.lstrip())
-
-    for i in range(len(lines) - 2):
-        intro, blank, first = lines[i], lines[i + 1], lines[i + 2]
-        if (intro.strip() and not blank.strip() and first.strip()
-                and indent(first) > indent(intro) and not intro.rstrip().endswith("::")):
-            lines[i] = intro.rstrip() + " ::"
-
-
 def _skip_class_data(app, what, name, obj, skip, options):
     """Leave a class's data attributes to its numpydoc Parameters/Attributes sections.
 
@@ -203,5 +180,3 @@ def setup(app):
     app.connect("autodoc-skip-member", _skip_class_data)
     app.connect("missing-reference", _resolve_reexport)
     app.connect("autodoc-process-signature", _factory_defaults)
-    # before numpydoc (priority 500) parses the docstring
-    app.connect("autodoc-process-docstring", _pending_formula_blocks, priority=400)

@@ -1,6 +1,6 @@
 """The ring-road engine: build every vehicle's law from the shared model and step it in time.
 
-Each vehicle's acceleration is the shared model's weighted sum (:meth:`stability.PlatoonModel.laws`)
+Each vehicle's acceleration is the shared model's weighted sum (:meth:`stability.PlatoonModel.laws`) ::
 
     acc_i = sum_k w_k f(H_k, DV_k, v_i(t - tau_r)),
     H_k = sign(o_k) (x_{i+o_k}(t - tau_r - tau_k) - x_i(t - tau_r - tau_s)) / |o_k|,

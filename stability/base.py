@@ -232,7 +232,7 @@ def _speed_root(g: Callable[[float], float]) -> float:
 
 @lru_cache(maxsize=64)
 def ovm(V: OptimalVelocity | None = None) -> CarFollowingModel:
-    """Bando's optimal velocity model ``x'' = a [V(h) - v]`` (paper eq. ``ch3_OVM1``).
+    """Bando's optimal velocity model ``x'' = a [V(h) - v]`` (paper equation ``ch3_OVM1``).
 
     Parameters
     ----------

@@ -23,6 +23,7 @@ PROG = "stabmap"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``stabmap``."""
     ap = _Parser(
         prog=PROG,
         description="Exact linear stability maps (stable sensitivity a against equilibrium headway h) "

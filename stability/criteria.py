@@ -8,7 +8,7 @@ long-wave expansion below gives exactly ``lambda_2 = (f_h / (-f_v)^3) (f_v^2/2 -
 **Long-wave expansion.** Along the translation branch, the root of mode ``theta`` is
 ``lambda(theta) = lambda_1 (i theta) + lambda_2 (i theta)^2 + ...``; writing ``eps = i theta``,
 ``P(lambda(eps), eps) x(eps) = 0`` with ``x(0) = (1, ..., 1)`` (a uniform shift) and ordinary
-perturbation theory with the left null vector ``w`` of ``P(0, 0)`` give
+perturbation theory with the left null vector ``w`` of ``P(0, 0)`` give ::
 
     lambda_1 = -(w P_eps x0) / (w P_lam x0),
     lambda_2 = -w [(P_lam lambda_1 + P_eps) x1 + (P_lamlam lambda_1^2 / 2 + P_lameps lambda_1
@@ -208,6 +208,7 @@ class LongWaveCriterion:
         return [r for r in sp.solve(num, a) if r != 0]
 
     def values(self) -> dict[sp.Symbol, float]:
+        """Numeric values of ``p`` and the delays of the model."""
         v = self.model.values
         return {p: v[p], tau_f: v[tau_f], tau_b: v[tau_b], tau_r: v[tau_r]}
 

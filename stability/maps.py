@@ -53,6 +53,7 @@ class StabilityPoint:
         return None
 
     def to_dict(self) -> dict:
+        """Plain data (the JSON output of ``stabmap``)."""
         return {"h": self.h, "V_prime": self.slope,
                 "stable_a": [[lo, hi] for lo, hi in self.stable_a],
                 "theorem": self.theorem, "longwave": self.longwave,
@@ -68,6 +69,7 @@ class NeutralCurve:
     points: list[StabilityPoint]
 
     def to_dict(self) -> dict:
+        """Plain data (the JSON output of ``stabmap``)."""
         return {"delay": self.delay, "delay_bwd": self.delay_bwd,
                 "points": [pt.to_dict() for pt in self.points]}
 
@@ -87,9 +89,11 @@ class StabilityMap:
 
     @property
     def domain(self) -> str:
+        """``"continuum"`` or the ring's size, for reports."""
         return "continuum" if self.ring_vehicles is None else f"ring of {self.ring_vehicles} vehicles"
 
     def to_dict(self) -> dict:
+        """Plain data (the JSON output of ``stabmap``)."""
         m = self.model
         return {
             "model": m.connection,
@@ -108,6 +112,7 @@ class StabilityMap:
         }
 
     def to_json(self, **kw) -> str:
+        """The :meth:`to_dict` data as JSON."""
         return json.dumps(self.to_dict(), **kw)
 
 

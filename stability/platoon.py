@@ -1,7 +1,7 @@
 """Platoon car-following models: who follows whom, with which weight and delay.
 
 The single source of truth for the vehicles' equations, shared by the stability engine and the
-simulator. Every vehicle's acceleration is a weighted sum of the base law,
+simulator. Every vehicle's acceleration is a weighted sum of the base law, ::
 
     x_i'' = sum_k w_k f(H_k, dH_k/dt, v_i),      sum_k w_k = 1,
 
@@ -38,6 +38,7 @@ from .symbols import tau_b, tau_f, tau_r
 
 __all__ = ["CONNECTIONS", "Term", "VehicleLaw", "PlatoonModel"]
 
+#: The connection levels: all HDVs, and no, front or two-way inter-platoon connection.
 CONNECTIONS = ("ovm", "none", "front", "twoway")
 Connection = Literal["ovm", "none", "front", "twoway"]
 DelayTarget = Literal["headway", "remote"]
@@ -64,6 +65,7 @@ class Term:
 
     @property
     def gaps(self) -> int:
+        """Gaps spanned by the effective headway."""
         return abs(self.offset)
 
 
@@ -98,7 +100,7 @@ class PlatoonModel:
     delay_target : {"headway", "remote"}
         ``"headway"`` (the paper): the whole headway ``D(t - tau)`` is delayed. ``"remote"``:
         only the remote vehicle's position is delayed (own position current); the equilibrium
-        headways are then no longer uniform (see :meth:`equilibrium`).
+        headways are then no longer uniform (see :func:`~stability.equilibrium.equilibrium`).
     reaction_delay : float
         Reaction time ``tau_r`` of every vehicle, s: the whole law acts on the state at
         ``t - tau_r`` (Bando et al. 1998).
@@ -137,10 +139,12 @@ class PlatoonModel:
 
     @property
     def tau_f(self) -> float:
+        """Forward communication delay, s."""
         return float(self.delay)
 
     @property
     def tau_b(self) -> float:
+        """Backward communication delay, s (the forward one unless given)."""
         return float(self.delay if self.delay_bwd is None else self.delay_bwd)
 
     @property
@@ -151,6 +155,7 @@ class PlatoonModel:
 
     @property
     def label(self) -> str:
+        """A one-line description for reports."""
         parts = {"ovm": "OVM (all HDV)", "none": "no connection", "front": "front connection",
                  "twoway": f"two-way connection, p={self.p:g}"}[self.connection]
         return f"{parts}; {self.base.name}"

@@ -2,7 +2,7 @@
 
 For controller design and the rest of python-control's toolbox (``control.bode``,
 ``control.lqr``, ``control.feedback``, ...). The systems are assembled from the engine's own
-linearization (:meth:`LinearRing.couplings`): vehicle ``i``'s linearized law is
+linearization (:meth:`~stability.linear.LinearRing.couplings`): vehicle ``i``'s linearized law is
 
     xi_i'' = R_r[ sum_lag R_lag( sum_e c_e (d/dt)^{k_e} xi_{j_e} ) ] + w_i,
 

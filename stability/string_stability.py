@@ -16,22 +16,22 @@ for all three.
 
 * Input: the vehicle the string's front vehicle follows. That is the vehicle directly ahead,
   except for a connected leader (``front``, ``twoway``) behind a CAV platoon, which follows the
-  leader of that platoon, ``n_ahead`` gaps ahead (:attr:`OpenString.input_gaps`). Its motion is
+  leader of that platoon, ``n_ahead`` gaps ahead (``OpenString.input_gaps``). Its motion is
   prescribed: nothing the string does acts back on it.
 * Output: a string vehicle, by default the rearmost (string index 0; indices run rear to front,
   as in a cell: index ``i`` is cell ``i // n`` from the rear, vehicle ``i % n`` of that cell).
 * The rearmost platoon has no platoon behind it: its leader has the law of a leader with no CAV
-  platoon behind (forward term only, weight 1), exactly as :meth:`PlatoonModel.laws` treats a
+  platoon behind (forward term only, weight 1), exactly as :meth:`~stability.platoon.PlatoonModel.laws` treats a
   leader followed by an HDV. So the head-to-tail transfer is well defined for two-way coupling.
 
 Construction
 ------------
-The string's laws are those :meth:`PlatoonModel.laws` gives the cell ``[platoon ahead] + K
+The string's laws are those :meth:`~stability.platoon.PlatoonModel.laws` gives the cell ``[platoon ahead] + K
 cells + [HDV]`` (the platoon ahead gives the front leader its target; the HDV behind says that
 no CAV platoon follows), linearized by :class:`~stability.linear.LinearRing` (the base law's
-partials at the equilibrium, :meth:`LinearRing.couplings`). Nothing is derived by hand here.
+partials at the equilibrium, :meth:`~stability.linear.LinearRing.couplings`). Nothing is derived by hand here.
 
-* Frequency responses: the engine's mode matrix ``P(s)`` (:meth:`LinearRing.mode_matrix`; no
+* Frequency responses: the engine's mode matrix ``P(s)`` (:meth:`~stability.linear.LinearRing.mode_matrix`; no
   coupling wraps around, so ``theta`` plays no role) restricted to the string's rows gives
   ``P_SS X_S = -p_in X_in``; ``G(i w)`` is one entry of the solution. Any delay treatment; with
   ``method="exact"`` every delay is the exact factor ``exp(-i w tau)``.
@@ -96,8 +96,8 @@ def as_model(model: PlatoonModel | str) -> PlatoonModel:
 
 
 def as_arrangement(arrangement: Arrangement | str | int) -> Arrangement:
-    """An :class:`Arrangement`, a spec for :func:`parse_arrangement` (``"6,1,1"``; ``1`` is an
-    HDV) or a platoon size ``N`` for :meth:`Arrangement.uniform` (``1`` a connected CAV)."""
+    """An :class:`~stability.arrangement.Arrangement`, a spec for :func:`parse_arrangement` (``"6,1,1"``; ``1`` is an
+    HDV) or a platoon size ``N`` for :meth:`~stability.arrangement.Arrangement.uniform` (``1`` a connected CAV)."""
     if isinstance(arrangement, Arrangement):
         return arrangement
     if isinstance(arrangement, str):
@@ -179,8 +179,8 @@ class OpenString:
         A connection name (``"ovm"``, ``"none"``, ``"front"``, ``"twoway"``) means that model
         with its defaults. Delays must act on whole headways (``delay_target="headway"``).
     arrangement : Arrangement, str or int
-        The cell, front to back: an :class:`Arrangement`, a spec (``"6,1,1"``, ``1`` an HDV) or
-        a platoon size ``N`` (:meth:`Arrangement.uniform`).
+        The cell, front to back: an :class:`~stability.arrangement.Arrangement`, a spec (``"6,1,1"``, ``1`` an HDV) or
+        a platoon size ``N`` (:meth:`~stability.arrangement.Arrangement.uniform`).
     h, a : float
         Equilibrium headway (m) and sensitivity (1/s), both ``> 0``.
     cells : int
