@@ -2,11 +2,12 @@
 
 from .arrangement import Arrangement, Platoon, parse_arrangement
 from .base import CarFollowingModel, ovm
-from .criteria import LongWaveCriterion, printed_criterion, theorem1, theorem2
+from .criteria import LongWaveCriterion, printed_criterion, theorem1, theorem2, wilson_ward
 from .delays import DelayMethod
 from .equilibrium import Equilibrium, equilibrium
 from .linear import Couplings, DelaySystem, LinearRing
 from .maps import StabilityMap, stability_map
+from .models import fvdm, idm, load_model, model_from_expression
 from .neutral import NeutralSolver, StableSet
 from .ovf import CosineOVF, OptimalVelocity, TanhOVF
 from .platoon import CONNECTIONS, PlatoonModel, Term, VehicleLaw
@@ -18,11 +19,12 @@ from .string_stability import (OpenString, PeakGain, head_to_tail_response, head
 __all__ = [
     "Arrangement", "Platoon", "parse_arrangement",
     "CarFollowingModel", "ovm",
-    "LongWaveCriterion", "printed_criterion", "theorem1", "theorem2",
+    "LongWaveCriterion", "printed_criterion", "theorem1", "theorem2", "wilson_ward",
     "DelayMethod",
     "Equilibrium", "equilibrium",
     "Couplings", "DelaySystem", "LinearRing",
     "StabilityMap", "stability_map",
+    "fvdm", "idm", "load_model", "model_from_expression",
     "NeutralSolver", "StableSet",
     "CosineOVF", "OptimalVelocity", "TanhOVF",
     "CONNECTIONS", "PlatoonModel", "Term", "VehicleLaw",
