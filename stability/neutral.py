@@ -564,7 +564,8 @@ class NeutralSolver:
                 return None
             om, ss = om + sw, ss + sa
             if abs(sw[0]) + abs(sa[0]) < 1e-13 * (1 + abs(om[0]) + abs(ss[0])):
-                return float(om[0]), float(ss[0]) ** self._k
+                # sigma <= 0 is no parameter value (with a = sigma^2, the mirrored branch)
+                return (float(om[0]), float(ss[0]) ** self._k) if ss[0] > 0 else None
         return None
 
     def envelope(self, h: float, crossing: Crossing, bracket: tuple[float, float], sense: int) -> float:

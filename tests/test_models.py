@@ -285,3 +285,18 @@ def test_ringsim_with_model_file_matches_api():
     res = simulate(RingConfig(PlatoonModel("twoway", base=base), Arrangement.uniform(4), T=30.0))
     assert d["parameters"]["base"] == base.name
     assert d["min_headway"] == pytest.approx(res.metrics.min_headway, rel=1e-12)
+
+
+def test_idm_continuum_envelope_stays_on_the_parameter_branch():
+    """Between grid angles the continuation must not jump to the mirrored branch sigma < 0
+    (a = sigma^2 > 0 there too): the map equals the long-wave limit, which the rightmost
+    roots confirm (a regression: h = 29.2 m once gave 3.95 instead of 0.644)."""
+    from stability.roots import rightmost_root
+
+    model = PlatoonModel("twoway", base=idm(), delay=1.0)
+    sm = stability_map(model, Arrangement.uniform(4), delays=[1.0], headways=[29.2258, 31.79])
+    assert sm.notes == []
+    ring = LinearRing(model, Arrangement.uniform(4))
+    for pt in sm.curves[0].points:
+        assert pt.critical_a == pytest.approx(pt.longwave, rel=1e-9)
+        assert rightmost_root(ring, pt.h, 2.0, continuum_modes(64)).growth_rate < 0
