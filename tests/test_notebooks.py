@@ -21,7 +21,7 @@ NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 
 def test_notebooks_exist():
     assert {p.stem for p in NOTEBOOKS} >= {"quickstart", "theorems", "delays", "mixed_autonomy",
-                                           "reproduction"}
+                                           "reproduction", "other_models"}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
