@@ -1,0 +1,240 @@
+"""Simulation sweeps: a ring-road run at every point of a parameter grid, summarized by its metrics.
+
+Each point is one :class:`~simulate.RingConfig` (the ``ringsim`` defaults, i.e. the paper's
+Section 4, for every parameter the grid does not give) with ``save_interval=None``; a chunk's
+configurations go through :func:`simulate.simulate_ensemble` together, which advances runs of
+equal vehicle count and duration as one batch (each run's arithmetic stays its own, so a run's
+result does not depend on its batch). The variables are the run's :class:`~simulate.Summary`:
+``settled``, ``settling_time`` (NaN when not settled), ``final_headway_std``, ``final_spread``,
+``min_speed``, ``max_speed``, ``min_headway``, ``braking_events``, ``collisions``, ``finite``.
+
+Seeds
+-----
+A point's seed is its ``seed`` parameter (an axis, e.g. ``seed=range(1000)``, or the fixed value,
+default 0), used unchanged as ``RingConfig.seed``: it draws the initial perturbation (positions,
+then speeds) and, through ``SeedSequence(seed, spawn_key=(1,))``, the delay noise. Nothing else
+feeds the random numbers, so a point's run is exactly ``ringsim`` with the same options and
+``--seed`` (whatever chunk, worker or executor ran it), and points that differ only in other
+parameters share their random perturbation (common random numbers: differences between
+parameter values are not blurred by different draws).
+
+The ring length is ``L = h * vehicles`` unless ``L`` itself is given.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field, replace
+from itertools import product
+from typing import Any, ClassVar, Iterable
+
+import numpy as np
+
+from stability import CarFollowingModel, ovm
+from stability.sweep import Grid, Parameter, SweepRun, SweepTask, Variable, run_sweep
+from stability.sweep_stability import (MODEL_PARAMETERS, _arrangement_defaults, _cell, _model,
+                                       _normalize_arrangements)
+
+from .config import DelayNoise, Perturbation, RingConfig
+from .metrics import summary_table
+
+__all__ = ["SimulationTask", "simulation_sweep", "SEED_RULE"]
+
+SEED_RULE = ("seed of a point = its seed coordinate (or the fixed seed), used as RingConfig.seed: "
+             "the run equals ringsim with the same options and --seed")
+
+
+def _p(*args, **kw) -> Parameter:
+    return Parameter(*args, **kw)
+
+
+_PARAMETERS: dict[str, Parameter] = {
+    **MODEL_PARAMETERS,
+    "N": replace(MODEL_PARAMETERS["N"], default=5),  # the ringsim defaults
+    "connection": replace(MODEL_PARAMETERS["connection"], default="none"),
+    "a": _p("a", float, 0.6, "1/s", "sensitivity", minimum=0, exclusive=True),
+    "h": _p("h", float, 22.0, "m", "equilibrium headway (L = h * vehicles)", minimum=0, exclusive=True),
+    "L": _p("L", float, None, "m", "ring length", minimum=0, exclusive=True, none="h * vehicles"),
+    "vehicles": _p("vehicles", int, 120, "1", "vehicles on the ring", minimum=1),
+    "T": _p("T", float, 4000.0, "s", "duration", minimum=0, exclusive=True),
+    "dt": _p("dt", float, 0.1, "s", "time step", minimum=0, exclusive=True),
+    "seed": _p("seed", int, 0, "1", "seed of the initial perturbation and the delay noise", minimum=0),
+    "a_max": _p("a_max", float, 3.0, "m/s^2", "maximum acceleration a_m", minimum=0, exclusive=True),
+    "a_brake": _p("a_brake", float, -8.0, "m/s^2", "emergency braking deceleration a_b"),
+    "tau_safe": _p("tau_safe", float, 4.0, "s", "safety time headway of h_m", minimum=0, exclusive=True),
+    "vehicle_length": _p("vehicle_length", float, 5.0, "m", "vehicle length l", minimum=0, exclusive=True),
+    "cap_acceleration": _p("cap_acceleration", bool, True, None, "maximum-acceleration cap",
+                           sweepable=False),
+    "emergency_braking": _p("emergency_braking", bool, True, None, "emergency braking", sweepable=False),
+    "nonnegative_speed": _p("nonnegative_speed", bool, True, None, "speeds clipped at 0", sweepable=False),
+    "perturbation": _p("perturbation", float, 2.5, "m", "initial position perturbation amplitude",
+                       minimum=0),
+    "speed_perturbation": _p("speed_perturbation", float, 2.5, "m/s",
+                             "initial speed perturbation amplitude", minimum=0),
+    "mode": _p("mode", int, None, "1", "Fourier mode of a deterministic perturbation",
+               none="random (uniform draws from the seed)"),
+    "delay_noise": _p("delay_noise", str, "none", None, "random part r_d of the delays",
+                      choices=("none", "uniform", "exponential")),
+    "delay_noise_scale": _p("delay_noise_scale", float, 0.2, "s", "scale of r_d", minimum=0),
+    "delay_noise_hold": _p("delay_noise_hold", float, 0.0, "s", "seconds a delay draw is held",
+                           minimum=0, finite=False),
+    "settle_tol": _p("settle_tol", float, 0.1, "m", "headway spread tolerance of 'settled'",
+                     minimum=0, exclusive=True),
+}
+
+_VARIABLES = [
+    Variable("settled", "bool", None, "headway spread below settle_tol from some time to the end"),
+    Variable("settling_time", "f8", "s", "time from which the spread stays below settle_tol (NaN: not settled)"),
+    Variable("final_headway_std", "f8", "m", "standard deviation of the headways at T"),
+    Variable("final_spread", "f8", "m", "spread of the headway deviations from equilibrium at T"),
+    Variable("min_speed", "f8", "m/s", "smallest speed of any vehicle at any step"),
+    Variable("max_speed", "f8", "m/s", "largest speed of any vehicle at any step"),
+    Variable("min_headway", "f8", "m", "smallest headway of any vehicle at any step"),
+    Variable("braking_events", "i8", "1", "onsets of emergency braking"),
+    Variable("collisions", "i8", "1", "onsets of a headway below the vehicle length"),
+    Variable("finite", "bool", None, "no NaN or infinity in the final state"),
+]
+
+# numba's workqueue threading layer must not be entered from two threads at once (a Dask worker
+# with several threads); one chunk at a time per process is the safe choice.
+_KERNEL_LOCK = threading.Lock()
+
+
+@dataclass(eq=False)
+class SimulationTask(SweepTask):
+    """Ring-road runs at each point of a grid.
+
+    Parameters
+    ----------
+    base : CarFollowingModel, optional
+        Base car-following law of every vehicle (default: the OVM with the paper's cosine OVF).
+
+    Sweep parameters (:class:`~stability.sweep.Grid` names, ``ringsim`` defaults): ``N`` (5) or
+    ``arrangement``, ``connection`` ("none"), ``p``, ``delay``, ``delay_bwd``,
+    ``reaction_delay``, ``a`` (0.6), ``h`` (22) or ``L``, ``vehicles`` (120), ``T`` (4000),
+    ``dt``, ``seed`` (0), ``a_max``, ``a_brake``, ``tau_safe``, ``vehicle_length``,
+    ``perturbation``, ``speed_perturbation``, ``mode``, ``delay_noise``, ``delay_noise_scale``,
+    ``delay_noise_hold``, ``settle_tol``; fixed only: ``delay_target``, ``cap_acceleration``,
+    ``emergency_braking``, ``nonnegative_speed``.
+
+    Examples
+    --------
+    >>> task = SimulationTask()
+    >>> g = task.prepare(Grid.of(seed=[1, 2], vehicles=30, T=20.0))
+    >>> cfg = task.config(g.points([1])[0])
+    >>> cfg.seed, cfg.L, cfg.save_interval
+    (2, 660.0, None)
+    """
+
+    base: CarFollowingModel | None = None
+    _cache: dict = field(default_factory=dict, init=False, repr=False)
+
+    kind: ClassVar[str] = "simulate"
+    parameters: ClassVar[dict[str, Parameter]] = _PARAMETERS
+    chunk_cap: ClassVar[int] = 500
+    unit: ClassVar[str] = "runs"
+
+    def __post_init__(self) -> None:
+        if self.base is None:
+            self.base = ovm()
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        self._cache = {}
+
+    # -- grid -----------------------------------------------------------------------------------
+    def defaults(self, given: set[str]) -> dict[str, Any]:
+        if "h" in given and "L" in given:
+            raise ValueError("give either h or L, not both")
+        out = _arrangement_defaults(self, given)
+        out.pop("h" if "L" in given else "L", None)
+        return out
+
+    def prepare(self, grid: Grid) -> Grid:
+        return super().prepare(_normalize_arrangements(grid) if "arrangement" in grid.given()
+                               else grid)
+
+    def check(self, grid: Grid) -> None:
+        """Build the configurations at the corners of the grid (each axis's smallest and largest
+        value, every value of short or non-numeric axes): the constraints between parameters
+        (cell size dividing the vehicles, ring long enough, delay shorter than the run) are
+        monotone in each, so a grid whose corners are valid is valid."""
+        choices = []
+        for ax in grid.axes:
+            vals = list(ax.values)
+            if len(vals) > 3 and all(isinstance(v, (int, float)) for v in vals):
+                vals = [min(vals), max(vals)]
+            if ax.name in ("vehicles", "arrangement", "N"):  # divisibility is not monotone
+                vals = list(ax.values)
+            choices.append(vals)
+        combos = product(*choices)
+        for k, combo in enumerate(combos):
+            if k >= 4096:
+                break
+            pt = {**grid.fixed_dict, **dict(zip(grid.names, combo))}
+            try:
+                self.config(pt)
+            except ValueError as exc:
+                where = ", ".join(f"{n}={v}" for n, v in zip(grid.names, combo))
+                raise ValueError(f"{exc} (at {where})" if where else str(exc)) from None
+
+    def identity(self) -> dict[str, Any]:
+        return {"base": self.base.name, "law": repr(self.base.law)}
+
+    def attrs(self, grid: Grid) -> dict[str, Any]:
+        return {"base_model": self.base.name, "base_law": str(self.base.law), "seed_rule": SEED_RULE,
+                "save_interval": "none (metrics are measured at every step)"}
+
+    def variables(self, grid: Grid) -> list[Variable]:
+        return list(_VARIABLES)
+
+    # -- evaluation -----------------------------------------------------------------------------
+    def config(self, pt: dict[str, Any]) -> RingConfig:
+        """The run of one point (``ValueError`` if its parameters are inconsistent)."""
+        if len(self._cache) > 4096:
+            self._cache.clear()
+        model = _model(pt, self.base, self._cache)
+        cell = _cell(pt, self._cache)
+        L = pt["L"] if pt.get("L") is not None else pt["h"] * pt["vehicles"]
+        noise = None
+        if pt["delay_noise"] != "none":
+            noise = DelayNoise(pt["delay_noise"], pt["delay_noise_scale"], pt["delay_noise_hold"])
+        if not math.isfinite(L):
+            raise ValueError(f"ring length L = {L!r} is not finite")
+        return RingConfig(
+            model=model, arrangement=cell, vehicles=pt["vehicles"], L=L, T=pt["T"], dt=pt["dt"],
+            a=pt["a"], a_max=pt["a_max"], a_brake=pt["a_brake"], tau_safe=pt["tau_safe"],
+            vehicle_length=pt["vehicle_length"], cap_acceleration=pt["cap_acceleration"],
+            emergency_braking=pt["emergency_braking"], nonnegative_speed=pt["nonnegative_speed"],
+            perturbation=Perturbation(pt["perturbation"], pt["speed_perturbation"], pt["mode"]),
+            delay_noise=noise, seed=pt["seed"], save_interval=None, settle_tol=pt["settle_tol"],
+        )
+
+    def evaluate(self, grid: Grid, indices: Iterable[int]) -> dict[str, np.ndarray]:
+        from .ring import simulate_ensemble
+
+        configs = [self.config(pt) for pt in grid.points(indices)]
+        with _KERNEL_LOCK:
+            results = simulate_ensemble(configs)
+        table = summary_table(results)
+        return {v.name: np.asarray(table[v.name], dtype=v.dtype) for v in _VARIABLES}
+
+
+def simulation_sweep(out=None, *, base: CarFollowingModel | None = None, chunk: int | None = None,
+                     workers: int | None = None, scheduler=None, progress=None, on_chunk=None,
+                     fresh: bool = False, **params: Any) -> SweepRun:
+    """Run a simulation sweep: ``params`` are the grid (lists are axes, scalars fixed values).
+
+    See :class:`SimulationTask` for the parameters and :func:`stability.sweep.run_sweep` for the
+    other arguments.
+
+    Examples
+    --------
+    >>> run = simulation_sweep(connection="twoway", N=4, delay=[0.0, 0.8], seed=range(3),
+    ...                        vehicles=32, T=30.0, workers=1)
+    >>> run.dataset["settled"].dims, run.computed, run.dataset.attrs["vehicles"]
+    (('delay', 'seed'), 6, 32)
+    """
+    return run_sweep(SimulationTask(base=base), Grid.of(**params), out, chunk=chunk, workers=workers,
+                     scheduler=scheduler, progress=progress, on_chunk=on_chunk, fresh=fresh)

@@ -1,0 +1,297 @@
+"""``platoon-sweep``: parameter sweeps of the stability engine or the simulator, to NetCDF.
+
+A thin layer over :func:`stability.sweep.run_sweep` with :class:`stability.sweep_stability.StabilityTask`
+(``platoon-sweep stability``) or :class:`simulate.sweep.SimulationTask` (``platoon-sweep simulate``):
+parse, call, print the summary; bad input is one line on stderr and exit code 2.
+
+Value syntax of every swept option (the option names are those of ``stabmap`` and ``ringsim``):
+``0.35`` (one value: a fixed parameter, in the Dataset's attributes), ``0,0.35,0.8`` or
+``0 0.35 0.8`` (a list: a dimension), ``0.4:1.0:7`` (7 evenly spaced values from 0.4 to 1.0),
+and for integers ``0:999`` (every integer from 0 to 999). Arrangements are separated by spaces
+or ``;`` since they contain commas: ``--arrangement 6,1,1 4,1``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+from typing import Any, Sequence
+
+__all__ = ["main", "build_parser", "grid_from_args"]
+
+PROG = "platoon-sweep"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (the full usage stays in --help)."""
+
+    def error(self, message):  # noqa: D102
+        self.exit(2, f"{PROG}: error: {message} (see {self.prog} --help)\n")
+
+
+# option, parameter, kind, help; the kind is float, int, str, or "spec" (arrangements)
+_MODEL = [
+    ("--N", "N", int, "platoon size(s) of identical CAV platoons"),
+    ("--arrangement", "arrangement", "spec", "cell(s) of platoons instead of --N, front to back "
+     "('6,1,1': a platoon of 6 then two HDVs; 'SIZExCOUNT' repeats); several separated by spaces or ';'"),
+    ("--p", "p", float, "smoothing factor p of the two-way connection"),
+    ("--delay", "delay", float, "forward communication delay t_df, s"),
+    ("--delay-bwd", "delay_bwd", float, "backward delay t_db, s (default: equal to --delay)"),
+    ("--reaction-delay", "reaction_delay", float, "reaction time of every vehicle, s"),
+]
+_STABILITY = [
+    ("--model", "connection", str, "connection(s): ovm, none, front, twoway"),
+    *_MODEL,
+    ("--delay-method", "method", str, "delay treatment(s): exact, pade:K, taylor"),
+    ("--h", "h", float, "equilibrium headway(s), m"),
+    ("--a", "a", float, "sensitivity a, 1/s: stable and growth rate at a; without it only the "
+     "stable intervals; as a list, no intervals (they do not depend on a)"),
+    ("--ring-vehicles", "ring_vehicles", int, "finite ring(s) of M vehicles (default: the continuum)"),
+]
+_SIMULATE = [
+    ("--model", "connection", str, "connection(s): ovm, none, front, twoway"),
+    *_MODEL,
+    ("--a", "a", float, "sensitivity a, 1/s"),
+    ("--h", "h", float, "equilibrium headway(s), m: ring length L = h * vehicles"),
+    ("--L", "L", float, "ring length(s), m, instead of --h"),
+    ("--vehicles", "vehicles", int, "vehicles on the ring"),
+    ("--T", "T", float, "duration, s"),
+    ("--dt", "dt", float, "time step, s"),
+    ("--seed", "seed", int, "seed(s) of the initial perturbation and the delay noise, e.g. 0:999"),
+    ("--perturbation", "perturbation", float, "position perturbation amplitude, m"),
+    ("--speed-perturbation", "speed_perturbation", float, "speed perturbation amplitude, m/s"),
+    ("--mode", "mode", int, "perturb along Fourier mode K instead of at random"),
+    ("--delay-noise", "delay_noise", str, "random part r_d of t_d = t0 + r_d: none, uniform, exponential"),
+    ("--delay-noise-scale", "delay_noise_scale", float, "scale of r_d, s"),
+    ("--delay-noise-hold", "delay_noise_hold", float, "seconds a draw is held (0: every step, inf: once)"),
+    ("--a-max", "a_max", float, "maximum acceleration a_m, m/s^2"),
+    ("--a-brake", "a_brake", float, "emergency braking a_b, m/s^2 (negative: write --a-brake=-9,-8)"),
+    ("--tau-safe", "tau_safe", float, "safety time headway of h_m, s"),
+    ("--length", "vehicle_length", float, "vehicle length l, m"),
+    ("--settle-tol", "settle_tol", float, "headway spread tolerance for 'settled', m"),
+]
+
+
+def _dest(param: str) -> str:
+    return f"sweep_{param}"
+
+
+def _default_text(task_cls, param: str) -> str:
+    p = task_cls.parameters[param]
+    if p.default is None:
+        return p.none or "none"
+    return f"{p.default:g}" if isinstance(p.default, float) else str(p.default)
+
+
+def _add_common(sp: argparse.ArgumentParser) -> None:
+    g = sp.add_argument_group("run")
+    g.add_argument("--out", default="sweep.nc", metavar="PATH",
+                   help="NetCDF file to write [sweep.nc]; finished chunks are kept in PATH.parts/ so "
+                        "that rerunning the same command resumes")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on this Dask cluster (distributed.Client(ADDRESS), e.g. tcp://10.0.0.5:8786); "
+                        "its workers need platoon-stability installed")
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help=f"local worker processes [os.cpu_count() = {os.cpu_count()}]; 1 runs in this process")
+    g.add_argument("--chunk", type=int, default=None, metavar="K",
+                   help="points per chunk [about four chunks per worker, at most 500 runs or 4 "
+                        "stability points]")
+    g.add_argument("--fresh", action="store_true", help="discard the stored chunks of this sweep first")
+    g.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+
+
+def _add_axes(sp: argparse.ArgumentParser, table, task_cls, title: str) -> None:
+    g = sp.add_argument_group(title, "one value: fixed; a list or a range: a dimension of the result")
+    for flag, param, kind, text in table:
+        metavar = "SPEC" if kind == "spec" else ("I" if kind is int else ("NAME" if kind is str else "X"))
+        g.add_argument(flag, dest=_dest(param), nargs="+", default=None, metavar=metavar,
+                       help=f"{text} [{_default_text(task_cls, param)}]")
+
+
+def _add_ovf(g) -> None:
+    g.add_argument("--ovf", nargs="+", default=None, metavar="HS HF VF",
+                   help="cosine optimal velocity function h_s, h_f (m), v_f (m/s): '7 37 20' or '7,37,20' "
+                        "[7 37 20]")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser with its two subcommands."""
+    from stability.sweep_stability import StabilityTask
+
+    from .sweep import SimulationTask
+
+    ap = _Parser(prog=PROG, description="Parameter sweeps of the stability engine or the ring-road "
+                 "simulator, resumable, on local processes or a Dask cluster; results as NetCDF "
+                 "(xarray.Dataset, one dimension per swept parameter).",
+                 epilog="Examples: platoon-sweep simulate --model none,twoway --N 4 --delay 0,0.8 "
+                        "--seed 0:249 --vehicles 40 --T 60 --out sim.nc;  platoon-sweep stability "
+                        "--model twoway --N 2,4,6 --delay 0:1.6:5 --h 22 --ring-vehicles 120 --out stab.nc")
+    subs = ap.add_subparsers(dest="command", metavar="{stability,simulate}", parser_class=_Parser)
+    subs.required = True
+    st = subs.add_parser("stability", help="exact stability (stable, growth rate, critical a) at each point",
+                         description="The stability engine at every point of the grid: stable intervals of a "
+                                     "(critical_a) and, with --a, stable and the growth rate.")
+    _add_axes(st, _STABILITY, StabilityTask, "grid")
+    g = st.add_argument_group("fixed")
+    g.add_argument("--delay-target", choices=["headway", "remote"], default="headway",
+                   help="delay the whole headway (the paper) or only the remote vehicle's position [headway]")
+    g.add_argument("--a-max", type=float, default=5.0, help="upper end of the sensitivity range, 1/s [5]")
+    g.add_argument("--theta-points", type=int, default=64, help="continuum: mode angles in (0, pi] [64]")
+    g.add_argument("--no-growth-rate", action="store_true",
+                   help="skip the rightmost roots (the costly part with delays)")
+    _add_ovf(g)
+    _add_common(st)
+
+    si = subs.add_parser("simulate", help="ring-road runs: settled, settling time, spreads, collisions ...",
+                         description="A ring-road run at every point of the grid (ringsim's defaults), "
+                                     "summarized by its metrics. The seed of a point is its --seed value.")
+    _add_axes(si, _SIMULATE, SimulationTask, "grid")
+    g = si.add_argument_group("fixed")
+    g.add_argument("--delay-target", choices=["headway", "remote"], default="headway",
+                   help="delay the whole headway (the paper) or the remote vehicle only [headway]")
+    g.add_argument("--no-cap", action="store_true", help="no maximum-acceleration cap")
+    g.add_argument("--no-braking", action="store_true", help="no emergency braking")
+    g.add_argument("--allow-negative-speed", action="store_true", help="do not clip speeds at 0")
+    g.add_argument("--linear", action="store_true", help="all three modifications off")
+    _add_ovf(g)
+    _add_common(si)
+    return ap
+
+
+def _ovf(tokens: list[str] | None):
+    from stability import CosineOVF, ovm
+
+    if tokens is None:
+        return ovm()
+    parts = [t for tok in tokens for t in tok.replace(" ", "").split(",") if t]
+    try:
+        vals = [float(t) for t in parts]
+    except ValueError:
+        vals = []
+    if len(vals) != 3:
+        raise ValueError(f"--ovf {' '.join(tokens)!r}: expected three numbers h_s h_f v_f, e.g. 7 37 20")
+    return ovm(CosineOVF(*vals))
+
+
+def grid_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The sweep's parameters from parsed arguments: lists for dimensions, scalars for fixed."""
+    from stability.sweep import parse_values
+
+    table = _STABILITY if args.command == "stability" else _SIMULATE
+    params: dict[str, Any] = {}
+    for flag, param, kind, _ in table:
+        tokens = getattr(args, _dest(param))
+        if tokens is None:
+            continue
+        if kind == "spec":
+            vals = parse_values(tokens, str, flag, sep=";")
+        else:
+            vals = parse_values(tokens, kind, flag)
+        params[param] = vals[0] if len(vals) == 1 else vals
+    params["delay_target"] = args.delay_target
+    if args.command == "stability":
+        params["a_max"] = args.a_max
+        params["theta_points"] = args.theta_points
+    else:
+        params["cap_acceleration"] = not (args.linear or args.no_cap)
+        params["emergency_braking"] = not (args.linear or args.no_braking)
+        params["nonnegative_speed"] = not (args.linear or args.allow_negative_speed)
+    return params
+
+
+_ADDRESS = re.compile(r"^(?:(?:tcp|tls|ucx|ws|wss|inproc)://)?[^\s/:]+(?::\d+)?/?$|^inproc://\S+$")
+
+
+def _check_run_options(args) -> None:
+    if args.scheduler is not None and args.workers is not None:
+        raise ValueError("give either --scheduler or --workers, not both")
+    if args.scheduler is not None and not _ADDRESS.match(args.scheduler):
+        raise ValueError(f"--scheduler {args.scheduler!r}: expected a Dask scheduler address like "
+                         "tcp://127.0.0.1:8786")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers {args.workers}: expected an integer >= 1")
+    if args.chunk is not None and args.chunk < 1:
+        raise ValueError(f"--chunk {args.chunk}: expected an integer >= 1 (points per chunk)")
+
+
+_FIXED_FLAGS = {"a_max": "--a-max", "theta_points": "--theta-points", "delay_target": "--delay-target"}
+
+
+def _option_names(msg: str, table) -> str:
+    """Name the command-line option in a library message (``reaction_delay`` -> ``--reaction-delay``)."""
+    flags = [(flag, param) for flag, param, _, _ in table] + [(f, p) for p, f in _FIXED_FLAGS.items()]
+    for flag, param in flags:
+        if re.match(rf"{re.escape(param)}(:| \S+: expected| \S+ \S+: expected)", msg):
+            return flag + msg[len(param):]
+    return msg
+
+
+def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    from stability.sweep import Grid, run_sweep
+
+    from .progress import Progress
+
+    state = {} if state is None else state
+    table = _STABILITY if args.command == "stability" else _SIMULATE
+    state["table"] = table
+    _check_run_options(args)
+    base = _ovf(args.ovf)
+    if args.command == "stability":
+        from stability.sweep_stability import StabilityTask
+
+        task = StabilityTask(base=base, growth_rate=not args.no_growth_rate)
+    else:
+        from .sweep import SimulationTask
+
+        task = SimulationTask(base=base)
+    grid = Grid.of(**grid_from_args(args))
+    progress = None if args.quiet else Progress(PROG)
+    state["out"] = args.out
+
+    def on_chunk(report) -> None:
+        state["done"], state["total"] = report.done, report.total
+
+    try:
+        result = run_sweep(task, grid, args.out, chunk=args.chunk, workers=args.workers,
+                           scheduler=args.scheduler, progress=progress, on_chunk=on_chunk,
+                           fresh=args.fresh)
+    finally:
+        if progress is not None:
+            progress.close()
+    print(f"{PROG} {args.command}: {result.summary()}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point; returns the exit code (2 for bad input, with one line on stderr)."""
+    state: dict = {}
+    try:
+        return run(argv, state)
+    except (ValueError, NotImplementedError, ConnectionError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"{PROG}: error: {_option_names(msg, state.get('table', []))}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"{PROG}: error: cannot write output: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        done = state.get("done")
+        where = f"{state['out']}.parts" if "out" in state else "the store"
+        stored = f"{done} of {state['total']} points are stored in {where}; " if done else ""
+        print(f"{PROG}: interrupted; {stored}rerun the same command to resume", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a failed worker or chunk: one line, no traceback
+        if os.environ.get("PLATOON_SWEEP_DEBUG"):
+            raise
+        msg = str(exc).splitlines()[0] if str(exc) else ""
+        print(f"{PROG}: error: {type(exc).__name__}: {msg} (set PLATOON_SWEEP_DEBUG=1 for the "
+              "traceback; finished chunks are stored, rerun to resume)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
