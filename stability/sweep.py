@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -411,7 +412,11 @@ class SweepTask:
                              f"{', '.join(self.parameters)}") from None
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
+        # Dataclass members (the base law) travel as fresh copies, without their cached
+        # lambdified functions: a worker must build those itself, or the simulator could not
+        # find their source to load its compiled kernels from the disk cache.
+        return {k: dataclasses.replace(v) if dataclasses.is_dataclass(v) and not isinstance(v, type) else v
+                for k, v in self.__dict__.items() if not k.startswith("_")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)

@@ -284,6 +284,10 @@ def test_task_pickles_without_its_caches():
     g = t.prepare(Grid.of(connection="none", N=[2], ring_vehicles=20))
     t.evaluate(g, np.arange(1))
     assert t._cache
+    assert "_partials" in t.base.__dict__  # the engine cached its derivatives on the law
     copy = cloudpickle.loads(cloudpickle.dumps(t))
     assert copy._cache == {} and copy.growth_rate and copy.base.name == "OVM"
+    # the law travels without its cached (lambdified) functions: a worker builds its own, so the
+    # simulator finds their source and loads its compiled kernels from the disk cache
+    assert "_partials" not in copy.base.__dict__ and repr(copy.base.law) == repr(t.base.law)
     assert dataclasses.fields(copy)[0].name == "base"

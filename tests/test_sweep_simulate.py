@@ -1,0 +1,275 @@
+"""Simulation sweeps: local processes against a Dask cluster, resuming after an interruption or a
+killed process, the seed rule, and the ``platoon-sweep`` command's errors."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from simulate import simulate
+from simulate.cli import build_parser as ringsim_parser
+from simulate.cli import config_from_args
+from simulate.sweep import SimulationTask, simulation_sweep
+from simulate.sweep_cli import main
+from stability.sweep import Grid
+
+ROOT = Path(__file__).resolve().parents[1]
+SWEEP = [sys.executable, "-m", "simulate.sweep_cli"]
+
+# 4 x 250 = 1000 short runs of 32 vehicles (T = 40 s)
+THOUSAND = ["simulate", "--model", "none,twoway", "--N", "4", "--delay", "0,0.8", "--seed", "0:249",
+            "--vehicles", "32", "--T", "40", "--quiet"]
+
+
+def _env():
+    return dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+
+
+def sweep_cmd(*args, timeout=180):
+    return subprocess.run([*SWEEP, *args], capture_output=True, text=True, timeout=timeout, env=_env())
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                                  dashboard_address=None, processes=True) as c:
+        yield c
+
+
+def test_thousand_runs_on_dask_equal_local_processes(tmp_path, cluster, capsys):
+    local, dask = tmp_path / "local.nc", tmp_path / "dask.nc"
+    assert _main([*THOUSAND, "--workers", "2", "--out", str(local)]) == 0
+    assert _main([*THOUSAND, "--scheduler", cluster.scheduler_address, "--chunk", "90",
+                 "--out", str(dask)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "1000 computed" in out[0] and "2 processes" in out[0]
+    assert "1000 computed in 12 chunks" in out[1] and "dask tcp://127.0.0.1:" in out[1]
+    a = xr.load_dataset(local, engine="h5netcdf")
+    b = xr.load_dataset(dask, engine="h5netcdf")
+    assert a.sizes == {"connection": 2, "delay": 2, "seed": 250}
+    assert a.identical(b)
+    for name in a.data_vars:  # exact equality, NaN where both are NaN
+        assert np.array_equal(a[name].values, b[name].values, equal_nan=True), name
+    # the runs differ from each other, so equality is not trivial; without connection the
+    # communication delay has no effect, so 750 of the 1000 runs are distinct
+    spread = a["final_spread"]
+    assert np.unique(spread.values).size == 750
+    assert np.array_equal(spread.sel(connection="none", delay=0.0), spread.sel(connection="none", delay=0.8))
+    assert 0 < int(a["settled"].sum()) < 1000 and int(a["braking_events"].sum()) > 0
+
+
+def test_stability_sweep_on_dask_equals_serial(cluster):
+    from stability.sweep_stability import stability_sweep
+
+    kw = dict(connection="twoway", N=[2, 3], delay=[0.0, 0.6], h=22.0, a=0.6, ring_vehicles=24)
+    run = stability_sweep(scheduler=cluster.scheduler_address, chunk=1, **kw)
+    assert run.executor.startswith("dask") and run.chunks == 4
+    assert run.dataset.identical(stability_sweep(workers=1, **kw).dataset)
+
+
+def test_points_equal_ringsim_runs_with_their_seed():
+    """The seed rule: a point's run is ringsim's with the same options and --seed."""
+    kw = dict(connection="twoway", N=4, delay=[0.0, 0.8], seed=[3, 11], vehicles=40, T=60.0,
+              delay_noise="uniform")
+    ds = simulation_sweep(workers=1, chunk=3, **kw).dataset
+    for d in (0.0, 0.8):
+        for s in (3, 11):
+            args = ringsim_parser().parse_args(
+                ["--model", "twoway", "--N", "4", "--delay", str(d), "--seed", str(s), "--vehicles", "40",
+                 "--L", str(40 * 22.0), "--T", "60", "--delay-noise", "uniform"])
+            m = simulate(config_from_args(args).replace(save_interval=None)).metrics
+            pt = ds.sel(delay=d, seed=s)
+            assert bool(pt["settled"]) == m.settled
+            assert float(pt["final_spread"]) == m.final_spread
+            assert float(pt["min_headway"]) == m.min_headway
+            assert int(pt["braking_events"]) == m.braking_events
+    assert ds["final_spread"].sel(seed=3).values.tolist() != ds["final_spread"].sel(seed=11).values.tolist()
+
+
+class Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_interrupted_sweep_resumes_only_the_remaining_chunks(tmp_path, workers):
+    out = tmp_path / "sim.nc"
+    kw = dict(connection=["none", "front"], N=5, delay=0.5, seed=range(60), vehicles=30, T=30.0,
+              chunk=10, workers=workers)
+    first = []
+
+    def stop_after_three(report):
+        first.append(report.indices)
+        if len(first) == 3:
+            raise Stop("injected")
+
+    with pytest.raises(Stop):
+        simulation_sweep(out, on_chunk=stop_after_three, **kw)
+    stored = np.concatenate(first)
+    files = sorted((tmp_path / "sim.nc.parts").glob("*/chunk-*.npz"))
+    assert len(files) == 3 and not out.exists()
+    second = []
+    run = simulation_sweep(out, on_chunk=lambda r: second.append(r.indices), **kw)
+    again = np.concatenate(second)
+    assert (run.skipped, run.computed, run.chunks) == (30, 90, 9)
+    assert not set(stored) & set(again) and set(stored) | set(again) == set(range(120))
+    whole = simulation_sweep(**{**kw, "workers": 1, "chunk": 120}).dataset
+    assert run.dataset.identical(whole)
+    assert xr.load_dataset(out, engine="h5netcdf").identical(whole)
+
+
+def _wait_for_chunks(folder: Path, n: int, proc, timeout=120.0) -> int:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        count = len(list(folder.glob("*/chunk-*.npz"))) if folder.exists() else 0
+        if count >= n:
+            return count
+        if proc.poll() is not None:
+            raise AssertionError(f"sweep ended early: {proc.communicate()}")
+        time.sleep(0.02)
+    raise AssertionError("no chunks appeared")
+
+
+SLOW = ["simulate", "--model", "twoway", "--N", "4", "--delay", "0.35", "--seed", "0:299",
+        "--vehicles", "40", "--T", "300", "--chunk", "20"]
+
+
+def test_killed_sweep_resumes(tmp_path):
+    out = tmp_path / "k.nc"
+    proc = subprocess.Popen([*SWEEP, *SLOW, "--workers", "1", "--out", str(out)], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for_chunks(tmp_path / "k.nc.parts", 2, proc)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL and not out.exists()
+    files = list((tmp_path / "k.nc.parts").glob("*/chunk-*.npz"))
+    stored = sum(np.load(f)["index"].size for f in files)
+    assert 40 <= stored < 300 and not list((tmp_path / "k.nc.parts").glob("*/*.tmp"))
+    r = sweep_cmd(*SLOW, "--workers", "1", "--out", str(out), "--chunk", "50")
+    assert r.returncode == 0, r.stderr
+    assert f"{300 - stored} computed" in r.stdout and f"{stored} skipped" in r.stdout
+    ds = xr.load_dataset(out, engine="h5netcdf")
+    ref = simulation_sweep(connection="twoway", N=4, delay=0.35, seed=range(300), vehicles=40,
+                           T=300.0, workers=1).dataset
+    assert ds.identical(ref)
+
+
+def test_ctrl_c_stops_the_workers_and_the_sweep_resumes(tmp_path):
+    out = tmp_path / "c.nc"
+    proc = subprocess.Popen([*SWEEP, *SLOW, "--workers", "2", "--out", str(out)], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for_chunks(tmp_path / "c.nc.parts", 1, proc)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    assert len(err.strip().splitlines()) == 1 and "interrupted" in err and "rerun" in err
+    r = sweep_cmd(*SLOW, "--workers", "1", "--out", str(out))
+    assert r.returncode == 0 and " 0 skipped" not in r.stdout, r.stdout + r.stderr
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--a", "0.4:1.0"], "--a '0.4:1.0': expected a number, a list like 0.1,0.3 or a range START:STOP:COUNT"),
+    (["--seed", "0:x"], "--seed '0:x': expected an integer"),
+    (["--seed", "5:2"], "START <= STOP"),
+    (["--model", "twoway,bogus"], "--model 'bogus': expected one of ovm, none, front, twoway"),
+    (["--delay", "-1"], "--delay -1.0: expected >= 0 s"),
+    (["--delay", "0,0.5,0"], "--delay: value 0.0 appears twice"),
+    (["--N", "4", "--arrangement", "6,1,1"], "either N or arrangement"),
+    (["--N", "4", "--vehicles", "30"], "does not divide 30 vehicles"),
+    (["--N", "2,4", "--vehicles", "10:40:4"], "does not divide 10 vehicles .at N=4, vehicles=10"),
+    (["--h", "22", "--L", "400"], "either h or L"),
+    (["--vehicles", "100", "--L", "400"], "ring too short"),
+    (["--workers", "0"], "--workers 0: expected an integer >= 1"),
+    (["--chunk", "0"], "--chunk 0"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:8786"], "either --scheduler or --workers"),
+    (["--scheduler", "not an address"], "--scheduler 'not an address': expected a Dask scheduler address"),
+    (["--ovf", "7,37"], "--ovf '7,37': expected three numbers"),
+    (["--delay-noise", "gauss"], "--delay-noise 'gauss': expected one of none, uniform, exponential"),
+    (["--T", "abc"], "--T 'abc': expected a number"),
+    (["--out", "/nonexistent-folder/s.nc"], "folder '/nonexistent-folder' does not exist"),
+    (["--frobnicate"], "unrecognized arguments: --frobnicate"),
+])
+def test_cli_errors_are_one_line_with_exit_code_2(args, match, capsys):
+    assert _main(["simulate", "--T", "10", "--vehicles", "20", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("platoon-sweep: error: ") and len(err.strip().splitlines()) == 1
+    assert re.search(match, err), err
+
+
+def _main(argv) -> int:
+    """``main`` as the console script runs it (argparse's own errors exit through SystemExit)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--h", "5"], "--h 5: expected 7 < h < 37 m"),
+    (["--a", "7"], r"--a 7: expected 0 < a <= a_max = 5"),
+    (["--N", "4", "--ring-vehicles", "30"], "--ring-vehicles 30: expected a multiple"),
+    (["--delay-method", "pade:x"], "unknown delay method 'pade:x'"),
+    (["--theta-points", "1"], "--theta-points 1: expected >= 2"),
+    (["--a-max", "-1"], "--a-max -1.0: expected > 0"),
+    (["--arrangement", "6,1,x"], "malformed arrangement '6,1,x'"),
+])
+def test_stability_cli_errors(args, match, capsys, tmp_path):
+    assert _main(["stability", *args, "--out", str(tmp_path / "x.nc")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("platoon-sweep: error: ") and len(err.strip().splitlines()) == 1
+    assert match in err and not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("args, match", [
+    (["stability", "--h", "5"], "--h 5: expected 7 < h < 37 m"),
+    (["simulate", "--frobnicate"], "unrecognized arguments: --frobnicate"),
+    (["nonsense"], "invalid choice: 'nonsense'"),
+    ([], "required: {stability,simulate}"),
+])
+def test_cli_errors_as_a_subprocess(args, match):
+    r = sweep_cmd(*args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("platoon-sweep: error: ") and match in lines[0], r.stderr
+    assert "Traceback" not in r.stderr and r.stdout == ""
+
+
+def test_cli_summary_rerun_and_quiet_progress(tmp_path):
+    out = tmp_path / "s.nc"
+    args = ["simulate", "--model", "front", "--N", "4", "--delay", "0.3,0.6", "--seed", "0:9",
+            "--vehicles", "24", "--T", "20", "--workers", "1", "--out", str(out)]
+    r = sweep_cmd(*args)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("platoon-sweep simulate: 20 runs: 20 computed") and "runs/s" in r.stdout
+    assert r.stderr == ""  # no progress bar when stderr is not a terminal
+    r = sweep_cmd(*args)
+    assert "0 computed in 0 chunks" in r.stdout and "20 skipped" in r.stdout
+    ds = xr.load_dataset(out, engine="h5netcdf")
+    assert ds.attrs["connection"] == "front" and ds.attrs["seed_rule"].startswith("seed of a point")
+    assert ds["seed"].attrs["units"] == "1" and ds["settling_time"].attrs["units"] == "s"
+
+
+def test_corners_of_the_grid_are_validated_before_any_work():
+    task = SimulationTask()
+    with pytest.raises(ValueError, match=r"longer than the run .*\(at T=2.0"):
+        task.prepare(Grid.of(connection="front", delay=3.0, T=[2.0, 4.0, 6.0, 8.0]))
+    g = task.prepare(Grid.of(connection="front", delay=1.0, T=[2.0, 4.0, 6.0, 8.0], vehicles=20))
+    assert g.size == 4 and dict(g.fixed)["h"] == 22.0 and "L" not in dict(g.fixed)
+    assert task.config(g.points([3])[0]).L == 440.0
