@@ -38,7 +38,7 @@ _MODEL = [
      "('6,1,1': a platoon of 6 then two HDVs; 'SIZExCOUNT' repeats); several separated by spaces or ';'"),
     ("--p", "p", float, "smoothing factor p of the two-way connection"),
     ("--delay", "delay", float, "forward communication delay t_df, s"),
-    ("--delay-bwd", "delay_bwd", float, "backward delay t_db, s (default: equal to --delay)"),
+    ("--delay-bwd", "delay_bwd", float, "backward delay t_db, s"),
     ("--reaction-delay", "reaction_delay", float, "reaction time of every vehicle, s"),
 ]
 _STABILITY = [
@@ -48,7 +48,7 @@ _STABILITY = [
     ("--h", "h", float, "equilibrium headway(s), m"),
     ("--a", "a", float, "sensitivity a, 1/s: stable and growth rate at a; without it only the "
      "stable intervals; as a list, no intervals (they do not depend on a)"),
-    ("--ring-vehicles", "ring_vehicles", int, "finite ring(s) of M vehicles (default: the continuum)"),
+    ("--ring-vehicles", "ring_vehicles", int, "finite ring(s) of M vehicles"),
 ]
 _SIMULATE = [
     ("--model", "connection", str, "connection(s): ovm, none, front, twoway"),
@@ -91,7 +91,7 @@ def _add_common(sp: argparse.ArgumentParser) -> None:
                    help="NetCDF file to write [sweep.nc]; finished chunks are kept in PATH.parts/ so "
                         "that rerunning the same command resumes")
     g.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on this Dask cluster (distributed.Client(ADDRESS), e.g. tcp://10.0.0.5:8786); "
+                   help="run on this Dask cluster (distributed.Client(ADDRESS), e.g. tcp://scheduler-host:8786); "
                         "its workers need platoon-stability installed")
     g.add_argument("--workers", type=int, default=None, metavar="N",
                    help=f"local worker processes [os.cpu_count() = {os.cpu_count()}]; 1 runs in this process")
@@ -103,7 +103,10 @@ def _add_common(sp: argparse.ArgumentParser) -> None:
 
 
 def _add_axes(sp: argparse.ArgumentParser, table, task_cls, title: str) -> None:
-    g = sp.add_argument_group(title, "one value: fixed; a list or a range: a dimension of the result")
+    g = sp.add_argument_group(title, "Each takes one value (fixed: an attribute of the result) or "
+                              "several (a dimension): 0.35 | 0,0.35,0.8 | 0 0.35 0.8 | 0.4:1.0:7 "
+                              "(START:STOP:COUNT, both ends included) | integers also 0:999 (every "
+                              "integer). Defaults in brackets.")
     for flag, param, kind, text in table:
         metavar = "SPEC" if kind == "spec" else ("I" if kind is int else ("NAME" if kind is str else "X"))
         g.add_argument(flag, dest=_dest(param), nargs="+", default=None, metavar=metavar,
@@ -111,7 +114,7 @@ def _add_axes(sp: argparse.ArgumentParser, table, task_cls, title: str) -> None:
 
 
 def _add_ovf(g) -> None:
-    g.add_argument("--ovf", nargs="+", default=None, metavar="HS HF VF",
+    g.add_argument("--ovf", nargs="+", default=None, metavar="OVF",
                    help="cosine optimal velocity function h_s, h_f (m), v_f (m/s): '7 37 20' or '7,37,20' "
                         "[7 37 20]")
 

@@ -10,7 +10,7 @@ import xarray as xr
 from threadpoolctl import threadpool_limits
 
 from stability import Arrangement, LinearRing, PlatoonModel, parse_arrangement
-from stability.maps import continuum_modes, stability_map
+from stability.maps import stability_map
 from stability.roots import rightmost_root, ring_modes
 from stability.sweep import Grid, Parameter, parse_values, run_sweep, sweep_key
 from stability.sweep_stability import StabilityTask, stability_sweep

@@ -139,8 +139,9 @@ def _wait_for_chunks(folder: Path, n: int, proc, timeout=120.0) -> int:
     raise AssertionError("no chunks appeared")
 
 
-SLOW = ["simulate", "--model", "twoway", "--N", "4", "--delay", "0.35", "--seed", "0:299",
-        "--vehicles", "40", "--T", "300", "--chunk", "20"]
+# 30 chunks of about 0.1 s each: long enough to be interrupted reliably after the first ones
+SLOW = ["simulate", "--model", "twoway", "--N", "4", "--delay", "0.35", "--seed", "0:599",
+        "--vehicles", "40", "--T", "600", "--chunk", "20"]
 
 
 def test_killed_sweep_resumes(tmp_path):
@@ -157,13 +158,13 @@ def test_killed_sweep_resumes(tmp_path):
     assert proc.returncode == -signal.SIGKILL and not out.exists()
     files = list((tmp_path / "k.nc.parts").glob("*/chunk-*.npz"))
     stored = sum(np.load(f)["index"].size for f in files)
-    assert 40 <= stored < 300 and not list((tmp_path / "k.nc.parts").glob("*/*.tmp"))
+    assert 40 <= stored < 600 and not list((tmp_path / "k.nc.parts").glob("*/*.tmp"))
     r = sweep_cmd(*SLOW, "--workers", "1", "--out", str(out), "--chunk", "50")
     assert r.returncode == 0, r.stderr
-    assert f"{300 - stored} computed" in r.stdout and f"{stored} skipped" in r.stdout
+    assert f"{600 - stored} computed" in r.stdout and f"{stored} skipped" in r.stdout
     ds = xr.load_dataset(out, engine="h5netcdf")
-    ref = simulation_sweep(connection="twoway", N=4, delay=0.35, seed=range(300), vehicles=40,
-                           T=300.0, workers=1).dataset
+    ref = simulation_sweep(connection="twoway", N=4, delay=0.35, seed=range(600), vehicles=40,
+                           T=600.0, workers=1).dataset
     assert ds.identical(ref)
 
 
@@ -179,9 +180,14 @@ def test_ctrl_c_stops_the_workers_and_the_sweep_resumes(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130
-    assert len(err.strip().splitlines()) == 1 and "interrupted" in err and "rerun" in err
+    assert len(err.strip().splitlines()) == 1 and "interrupted" in err and "rerun" in err, err
+    said = int(re.search(r"(\d+) of 600 points are stored", err).group(1))
+    files = list((tmp_path / "c.nc.parts").glob("*/chunk-*.npz"))
+    stored = sum(np.load(f)["index"].size for f in files)
+    assert 20 <= said <= stored < 600
     r = sweep_cmd(*SLOW, "--workers", "1", "--out", str(out))
-    assert r.returncode == 0 and " 0 skipped" not in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and f"{600 - stored} computed" in r.stdout, r.stdout + r.stderr
+    assert f"{stored} skipped" in r.stdout
 
 
 @pytest.mark.parametrize("args, match", [
