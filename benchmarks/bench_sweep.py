@@ -13,6 +13,10 @@ nothing.
    separately) and are warm from the second sweep on.
 2. Stability: exact delays on a 40-vehicle ring (spectral rightmost roots): expensive points,
    where the workers' start-up matters less.
+
+On a two-core machine the serial simulations already use both cores (the simulator's batch
+kernel is parallel over runs), so worker processes can at best match them there; the stability
+engine runs on one core (one BLAS thread), so workers can double its rate.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from __future__ import annotations
 import argparse
 import os
 import time
+
+import numpy as np
 
 from simulate.sweep import simulation_sweep
 from stability.sweep_stability import stability_sweep
@@ -57,6 +63,9 @@ def main() -> None:
     report("serial, this process", runs, t_ser, None, "runs")
     loc, t_loc = timed(lambda: simulation_sweep(workers=W, seed=seeds(0), **sim))
     report(f"{W} local processes (cold start)", runs, t_loc, t_ser, "runs")
+    _, t_pool = timed(lambda: simulation_sweep(workers=W, chunk=1, **{**sim, "seed": range(W), "T": 1.0}))
+    print(f"   (a sweep of {W} one-second runs on {W} new processes takes {t_pool:.2f} s: about the "
+          f"start-up; without it roughly {runs / max(t_loc - t_pool, 1e-9):.0f} runs/s)")
     c0 = time.perf_counter()
     with LocalCluster(n_workers=W, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
                       processes=True) as cluster:
@@ -73,8 +82,8 @@ def main() -> None:
         print(f"   identical Datasets (serial, processes, Dask): {same}")
 
         stab = dict(connection="twoway", N=[2, 4], delay=[0.35, 0.8] if args.quick else [0.35, 0.8, 1.2, 1.6],
-                    h=22.0, a=0.6, ring_vehicles=40, chunk=1)
-        print(f"\n2. stability, {len(stab['N']) * len(stab['delay'])} points (exact delays, "
+                    h=22.0 if args.quick else [18.0, 22.0], a=0.6, ring_vehicles=40, chunk=1)
+        print(f"\n2. stability, {len(stab['N']) * len(stab['delay']) * np.size(stab['h'])} points (exact delays, "
               "40-vehicle ring, growth rates), one point per chunk")
         s1, t1 = timed(lambda: stability_sweep(workers=1, **stab))
         n = s1.points
