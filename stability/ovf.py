@@ -1,12 +1,12 @@
 """Optimal velocity functions ``V(h)``: the paper's cosine OVF and Bando's tanh OVF.
 
-Each function is a SymPy expression in the headway symbol :data:`stability.base.h`
+Each function is a SymPy expression in the headway symbol :data:`stability.symbols.h`
 (the single definition), with NumPy evaluation and the derivative derived from it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Callable
 
 import numpy as np
@@ -40,6 +40,10 @@ class OptimalVelocity:
             self, "_dV", sp.lambdify(_h, sp.diff(self.expression, _h), "numpy")
         )
 
+    def __reduce__(self):
+        # rebuilt from the constructor's fields: the lambdified functions do not pickle
+        return (type(self), tuple(getattr(self, f.name) for f in fields(self) if f.init))
+
     def __call__(self, headway):
         """``V(h)`` in m/s (NumPy broadcasting)."""
         return np.asarray(self._V(np.asarray(headway, dtype=float)), dtype=float) + 0.0
@@ -57,7 +61,7 @@ class OptimalVelocity:
 
 @dataclass(frozen=True)
 class CosineOVF(OptimalVelocity):
-    """The paper's optimal velocity function (eq. ``ch3_ovf1``).
+    """The paper's optimal velocity function (equation ``ch3_ovf1``).
 
     ``V(h) = v_f/2 (1 - cos(pi (h - h_s)/(h_f - h_s)))`` for ``h_s <= h <= h_f``,
     0 below ``h_s`` and ``v_f`` above ``h_f``.
