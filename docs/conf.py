@@ -68,8 +68,9 @@ myst_heading_anchors = 3
 nitpicky = True
 # ... except third-party types: no intersphinx (the build must not need the network).
 nitpick_ignore_regex = [
-    ("py:.*", r"(numpy|scipy|sympy|matplotlib|control|numba)(\..+)?"),
-    ("py:.*", r"(pathlib|argparse|collections\.abc|typing)\..+"),  # standard library
+    ("py:.*", r"(numpy|np|scipy|sympy|matplotlib|control|numba)(\..+)?"),
+    ("py:.*", r"(xarray|distributed|dask)(\..+)?"),  # parameter sweeps
+    ("py:.*", r"(pathlib|argparse|collections\.abc|typing|os|concurrent\.futures)\..+"),  # standard library
 ]
 
 # ---- HTML ------------------------------------------------------------------------------------

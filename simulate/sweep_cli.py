@@ -113,10 +113,15 @@ def _add_axes(sp: argparse.ArgumentParser, table, task_cls, title: str) -> None:
                        help=f"{text} [{_default_text(task_cls, param)}]")
 
 
-def _add_ovf(g) -> None:
+def _add_base(g) -> None:
+    g.add_argument("--base", default="ovm", metavar="{ovm,fvdm,idm,FILE}",
+                   help="base car-following law of every vehicle: the OVM, the full velocity difference "
+                        "model, the intelligent driver model, or a .toml/.py model file [ovm]")
+    g.add_argument("--base-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a parameter of the base law, e.g. T=1.2 (repeatable)")
     g.add_argument("--ovf", nargs="+", default=None, metavar="OVF",
-                   help="cosine optimal velocity function h_s, h_f (m), v_f (m/s): '7 37 20' or '7,37,20' "
-                        "[7 37 20]")
+                   help="cosine optimal velocity function of the OVM/FVDM, h_s, h_f (m), v_f (m/s): "
+                        "'7 37 20' or '7,37,20' [7 37 20]")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -144,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--theta-points", type=int, default=64, help="continuum: mode angles in (0, pi] [64]")
     g.add_argument("--no-growth-rate", action="store_true",
                    help="skip the rightmost roots (the costly part with delays)")
-    _add_ovf(g)
+    _add_base(g)
     _add_common(st)
 
     si = subs.add_parser("simulate", help="ring-road runs: settled, settling time, spreads, collisions ...",
@@ -158,24 +163,27 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-braking", action="store_true", help="no emergency braking")
     g.add_argument("--allow-negative-speed", action="store_true", help="do not clip speeds at 0")
     g.add_argument("--linear", action="store_true", help="all three modifications off")
-    _add_ovf(g)
+    _add_base(g)
     _add_common(si)
     return ap
 
 
-def _ovf(tokens: list[str] | None):
-    from stability import CosineOVF, ovm
+def _base(args):
+    """The base law from ``--base``, ``--base-param`` and ``--ovf`` (as ``stabmap`` and ``ringsim``)."""
+    from stability import CosineOVF
+    from stability.models import resolve_base
 
-    if tokens is None:
-        return ovm()
-    parts = [t for tok in tokens for t in tok.replace(" ", "").split(",") if t]
-    try:
-        vals = [float(t) for t in parts]
-    except ValueError:
-        vals = []
-    if len(vals) != 3:
-        raise ValueError(f"--ovf {' '.join(tokens)!r}: expected three numbers h_s h_f v_f, e.g. 7 37 20")
-    return ovm(CosineOVF(*vals))
+    ovf = None
+    if args.ovf is not None:
+        parts = [t for tok in args.ovf for t in tok.replace(" ", "").split(",") if t]
+        try:
+            vals = [float(t) for t in parts]
+        except ValueError:
+            vals = []
+        if len(vals) != 3:
+            raise ValueError(f"--ovf {' '.join(args.ovf)!r}: expected three numbers h_s h_f v_f, e.g. 7 37 20")
+        ovf = CosineOVF(*vals)
+    return resolve_base(args.base, args.base_param, ovf)
 
 
 def grid_from_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -242,7 +250,7 @@ def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
     table = _STABILITY if args.command == "stability" else _SIMULATE
     state["table"] = table
     _check_run_options(args)
-    base = _ovf(args.ovf)
+    base = _base(args)
     if args.command == "stability":
         from stability.sweep_stability import StabilityTask
 

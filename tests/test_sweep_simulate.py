@@ -211,6 +211,9 @@ def test_ctrl_c_stops_the_workers_and_the_sweep_resumes(tmp_path):
     (["--T", "abc"], "--T 'abc': expected a number"),
     (["--out", "/nonexistent-folder/s.nc"], "folder '/nonexistent-folder' does not exist"),
     (["--frobnicate"], "unrecognized arguments: --frobnicate"),
+    (["--base", "idm", "--ovf", "7,37,20"], "the IDM has no optimal velocity function"),
+    (["--base", "nope"], "unknown base model 'nope'"),
+    (["--base", "idm", "--base-param", "T=x"], "bad model parameter 'T=x'"),
 ])
 def test_cli_errors_are_one_line_with_exit_code_2(args, match, capsys):
     assert _main(["simulate", "--T", "10", "--vehicles", "20", *args]) == 2
@@ -279,3 +282,25 @@ def test_corners_of_the_grid_are_validated_before_any_work():
     g = task.prepare(Grid.of(connection="front", delay=1.0, T=[2.0, 4.0, 6.0, 8.0], vehicles=20))
     assert g.size == 4 and dict(g.fixed)["h"] == 22.0 and "L" not in dict(g.fixed)
     assert task.config(g.points([3])[0]).L == 440.0
+
+
+def test_cli_base_law_goes_through_to_the_model(tmp_path, capsys):
+    from stability import Arrangement, PlatoonModel
+    from stability.maps import stability_map
+    from stability.models import fvdm
+
+    out = tmp_path / "f.nc"
+    assert _main(["stability", "--base", "fvdm", "--base-param", "lambda_dv=0.3", "--model", "ovm",
+                  "--N", "1", "--h", "15,25", "--ring-vehicles", "40", "--workers", "1", "--out",
+                  str(out)]) == 0
+    ds = xr.load_dataset(out, engine="h5netcdf")
+    assert ds.attrs["base_model"] == "FVDM"
+    model = PlatoonModel("ovm", base=fvdm(lambda_dv=0.3))
+    for h in (15.0, 25.0):
+        pt = stability_map(model, Arrangement.uniform(1), headways=[h], ring_vehicles=40).curves[0].points[0]
+        assert float(ds["critical_a"].sel(h=h)) == pt.critical_a
+    # the OVM's boundary is another one: the law really reached the engine
+    assert _main(["stability", "--model", "ovm", "--N", "1", "--h", "15,25", "--ring-vehicles", "40",
+                  "--workers", "1", "--out", str(tmp_path / "o.nc")]) == 0
+    other = xr.load_dataset(tmp_path / "o.nc", engine="h5netcdf")
+    assert not np.allclose(other["critical_a"], ds["critical_a"]) and other.attrs["base_model"] == "OVM"
