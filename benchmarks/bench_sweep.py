@@ -64,8 +64,8 @@ def main() -> None:
     loc, t_loc = timed(lambda: simulation_sweep(workers=W, seed=seeds(0), **sim))
     report(f"{W} local processes (cold start)", runs, t_loc, t_ser, "runs")
     _, t_pool = timed(lambda: simulation_sweep(workers=W, chunk=1, **{**sim, "seed": range(W), "T": 1.0}))
-    print(f"   (a sweep of {W} one-second runs on {W} new processes takes {t_pool:.2f} s: about the "
-          f"start-up; without it roughly {runs / max(t_loc - t_pool, 1e-9):.0f} runs/s)")
+    print(f"   (a sweep of {W} one-second runs on {W} new processes takes {t_pool:.2f} s: the cost of "
+          "starting the workers, paid by every sweep)")
     c0 = time.perf_counter()
     with LocalCluster(n_workers=W, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
                       processes=True) as cluster:
