@@ -185,10 +185,10 @@ def _csv(sm) -> str:
 
 
 def _criterion(model, arrangement, latex: bool) -> dict:
-    from .criteria import LongWaveCriterion, printed_criterion, wilson_ward_expression
+    from .criteria import LongWaveCriterion, has_symbolic_longwave, printed_criterion, wilson_ward_expression
     import sympy as sp
 
-    from .symbols import Vp, a, p
+    from .symbols import Vp, p
 
     pc = printed_criterion(model, arrangement)
     printed = None
@@ -207,11 +207,11 @@ def _criterion(model, arrangement, latex: bool) -> dict:
         "printed_theorem": pc.label if pc else None,
         "printed_condition": None if printed is None else f"a > {show(printed)}",
         "lambda1": None, "lambda2": None,
-        "derived_condition": "lambda_2 > 0 (numeric expansion; the law's partials vary with h and v "
-                             "beyond V'(h), so no closed form is printed)",
+        "derived_condition": "lambda_2 > 0 (numeric expansion: the law's partials vary with h or v "
+                             "beyond V'(h), or with sqrt(a), so no closed form is printed)",
         "wilson_ward_condition": f"{show(wilson_ward_expression(model.base))} > 0",
     }
-    if all(d.free_symbols <= {a, Vp} for d in model.base.symbolic_partials):
+    if has_symbolic_longwave(model.base):
         lw = LongWaveCriterion(model, arrangement)
         out.update(lambda1=show(lw.lambda1), lambda2=show(lw.lambda2),
                    derived_condition="lambda_2 > 0" + ("" if not lw.critical else "  <=>  a > "

@@ -36,7 +36,7 @@ from .symbols import Vp, a, lam, p, tau_b, tau_f, tau_r
 
 __all__ = [
     "theorem1", "theorem2", "printed_criterion", "PrintedCriterion",
-    "LongWaveCriterion", "longwave_coefficients", "wilson_ward", "wilson_ward_expression",
+    "LongWaveCriterion", "longwave_coefficients", "has_symbolic_longwave", "wilson_ward", "wilson_ward_expression",
     "wilson_ward_critical",
 ]
 
@@ -318,6 +318,21 @@ def longwave_coefficients(ring: LinearRing, h: float, sens: float,
     lam1, lam2 = _perturbation(mats["0"], mats["l"], mats["e"], mats["ll"], mats["le"], mats["ee"],
                                _numpy_solve, _numpy_nullvec)
     return float(np.real(lam1)), float(np.real(lam2))
+
+
+def has_symbolic_longwave(base: CarFollowingModel) -> bool:
+    """Whether :class:`LongWaveCriterion` applies: partials in ``a`` and ``V'`` only, polynomial
+    in ``a`` (so ``lambda_2`` is rational in ``a``); otherwise use :func:`longwave_coefficients`.
+
+    Examples
+    --------
+    >>> from stability import ovm, idm
+    >>> has_symbolic_longwave(ovm()), has_symbolic_longwave(idm())
+    (True, False)
+    """
+    form = base.sensitivity_form
+    return (form is not None and form[0] == 1
+            and all(d.free_symbols <= {a, Vp} for d in base.symbolic_partials))
 
 
 # -- Wilson & Ward (2011) --------------------------------------------------------------------

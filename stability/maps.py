@@ -16,8 +16,8 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .arrangement import Arrangement
-from .criteria import LongWaveCriterion, longwave_coefficients, printed_criterion, wilson_ward_critical
-from .symbols import Vp, a as a_sym
+from .criteria import (LongWaveCriterion, has_symbolic_longwave, longwave_coefficients, printed_criterion,
+                       wilson_ward_critical)
 from .delays import DelayMethod
 from .linear import LinearRing
 from .neutral import NeutralSolver, StableSet
@@ -320,8 +320,6 @@ def _refine_envelope(solver: NeutralSolver, st: StableSet, intervals, modes, a_m
 
 def _longwave(model, arrangement, ring, method) -> LongWaveCriterion | None:
     """The symbolic long-wave criterion where it is affordable (common point, small cell)."""
-    if not ring.common_point or arrangement.size > 12 or model.base.template is None:
-        return None
-    if not all(d.free_symbols <= {a_sym, Vp} for d in model.base.symbolic_partials):
-        return None  # partials that vary with h or v beyond V'(h): the numeric expansion serves
+    if not ring.common_point or arrangement.size > 12 or not has_symbolic_longwave(model.base):
+        return None  # the numeric expansion serves
     return LongWaveCriterion(model, arrangement, method if method.kind == "taylor" else "exact")

@@ -57,9 +57,9 @@ def fvdm(V: OptimalVelocity | None = None, lambda_dv: float = 0.5) -> CarFollowi
     [0.628319, 0.5, -0.6]
     """
     V = CosineOVF() if V is None else V
-    lam = _lambda_dv
-    return CarFollowingModel(a * (V.expression - v) + lam * dv, {lam: float(lambda_dv)}, name="FVDM",
-                             ovf=V, template=a * (V_function(h) - v) + lam * dv)
+    k = _lambda_dv
+    return CarFollowingModel(a * (V.expression - v) + k * dv, {k: float(lambda_dv)}, name="FVDM",
+                             ovf=V, template=a * (V_function(h) - v) + k * dv)
 
 
 def idm(v0: float = 33.3, T: float = 1.6, s0: float = 2.0, b: float = 1.67, delta: float = 4.0,

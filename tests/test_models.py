@@ -300,3 +300,14 @@ def test_idm_continuum_envelope_stays_on_the_parameter_branch():
     for pt in sm.curves[0].points:
         assert pt.critical_a == pytest.approx(pt.longwave, rel=1e-9)
         assert rightmost_root(ring, pt.h, 2.0, continuum_modes(64)).growth_rate < 0
+
+
+def test_law_cubic_in_sqrt_a_uses_the_companion_branch_roots():
+    """Partials of degree 3 in sigma = sqrt(a) (beyond the IDM's quadratic): the boundary is the
+    root of the hand-written Wilson & Ward expression a/2 + c a^(3/2) - V'(h)."""
+    law = model_from_expression("a*(V(h) - v) + c*a**(3/2)*dv", {"c": 0.1})
+    assert law.sensitivity_form == (2, 3)
+    for h in (15.0, 22.0):
+        slope = float(CosineOVF().derivative(h))
+        expected = brentq(lambda x: x / 2 + 0.1 * x**1.5 - slope, 1e-6, 5.0, xtol=1e-14)
+        assert continuum_critical(law, h).critical_a == pytest.approx(expected, rel=1e-9)
