@@ -139,10 +139,6 @@ class SimulationTask(SweepTask):
         if self.base is None:
             self.base = ovm()
 
-    def __setstate__(self, state: dict) -> None:
-        super().__setstate__(state)
-        self._cache = {}
-
     # -- grid -----------------------------------------------------------------------------------
     def defaults(self, given: set[str]) -> dict[str, Any]:
         if "h" in given and "L" in given:

@@ -47,7 +47,6 @@ Examples
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import hashlib
 import json
 import math
@@ -410,14 +409,13 @@ class SweepTask:
                              f"{', '.join(self.parameters)}") from None
 
     def __getstate__(self) -> dict:
-        # Dataclass members (the base law) travel as fresh copies, without their cached
-        # lambdified functions: a worker must build those itself, or the simulator could not
-        # find their source to load its compiled kernels from the disk cache.
-        return {k: dataclasses.replace(v) if dataclasses.is_dataclass(v) and not isinstance(v, type) else v
-                for k, v in self.__dict__.items() if not k.startswith("_")}
+        # the base law pickles without its compiled caches (CarFollowingModel.__reduce__): a
+        # worker builds them itself, as the simulator needs their source for its kernel cache
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        self._cache = {}
 
 
 @dataclass(frozen=True)

@@ -174,10 +174,6 @@ class StabilityTask(SweepTask):
         if self.base is None:
             self.base = ovm()
 
-    def __setstate__(self, state: dict) -> None:
-        super().__setstate__(state)
-        self._cache = {}
-
     # -- grid -----------------------------------------------------------------------------------
     def defaults(self, given: set[str]) -> dict[str, Any]:
         return _arrangement_defaults(self, given)
