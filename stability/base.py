@@ -9,7 +9,7 @@ expression.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property, lru_cache
 from typing import Callable, Mapping
 
@@ -80,8 +80,7 @@ class CarFollowingModel:
 
     def __reduce__(self):
         # rebuilt from the fields: the compiled caches (lambdified functions) do not pickle
-        return (type(self), (self.acceleration, dict(self.parameters), self.name, self.ovf,
-                             self.template, self.headway_range))
+        return (type(self), tuple(getattr(self, f.name) for f in fields(self)))
 
     @property
     def default_headway_range(self) -> tuple[float, float]:

@@ -37,7 +37,7 @@ from .symbols import Vp, a, lam, p, tau_b, tau_f, tau_r
 __all__ = [
     "theorem1", "theorem2", "printed_criterion", "PrintedCriterion",
     "LongWaveCriterion", "longwave_coefficients", "has_symbolic_longwave", "wilson_ward", "wilson_ward_expression",
-    "wilson_ward_critical",
+    "wilson_ward_critical", "positive_intervals",
 ]
 
 
@@ -373,8 +373,7 @@ def wilson_ward_expression(base: CarFollowingModel) -> sp.Expr:
 def wilson_ward_critical(base: CarFollowingModel, headway: float, a_max: float = 5.0) -> float | None:
     """Lower end of the interval of ``a`` reaching ``a_max`` where the Wilson & Ward test holds.
 
-    Sign changes on a geometric grid of ``(0, a_max]``, refined by Brent's method; ``None``
-    when the test fails at ``a_max``.
+    From :func:`positive_intervals`; ``None`` when the test fails at ``a_max``.
 
     Examples
     --------
@@ -382,15 +381,24 @@ def wilson_ward_critical(base: CarFollowingModel, headway: float, a_max: float =
     >>> round(wilson_ward_critical(fvdm(), 22.0), 6)      # Jiang et al.: a > 2 (V' - lambda_dv)
     1.094395
     """
+    iv = positive_intervals(lambda x: float(wilson_ward(base, float(headway), x)), a_max, 400)
+    return iv[-1][0] if iv and iv[-1][1] >= a_max else None
+
+
+def positive_intervals(f, a_max: float, points: int) -> list[tuple[float, float]]:
+    """Intervals of ``(0, a_max]`` where the scalar function ``f(a) > 0``: sign changes on a
+    geometric grid of ``points`` values from ``1e-6 a_max``, each refined by Brent's method.
+
+    Examples
+    --------
+    >>> [(round(lo, 12), hi) for lo, hi in positive_intervals(lambda x: x - 1.5, 5.0, 50)]
+    [(1.5, 5.0)]
+    """
     from scipy.optimize import brentq
 
-    f = lambda x: float(wilson_ward(base, float(headway), x))
-    grid = np.geomspace(1e-6 * a_max, a_max, 400)
+    grid = np.geomspace(1e-6 * a_max, a_max, points)
     vals = np.array([f(x) for x in grid])
-    if not vals[-1] > 0:
-        return None
-    neg = np.flatnonzero(vals <= 0)
-    if neg.size == 0:
-        return 0.0
-    k = neg[-1]
-    return brentq(f, grid[k], grid[k + 1], xtol=1e-14, rtol=4 * np.finfo(float).eps)
+    edges = [brentq(f, grid[k], grid[k + 1], xtol=1e-14, rtol=4 * np.finfo(float).eps)
+             for k in np.flatnonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0)]
+    pts = [0.0, *edges, float(a_max)]
+    return [(lo, hi) for lo, hi in zip(pts[:-1], pts[1:]) if f(0.5 * (lo + hi)) > 0]

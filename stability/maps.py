@@ -16,8 +16,8 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .arrangement import Arrangement
-from .criteria import (LongWaveCriterion, has_symbolic_longwave, longwave_coefficients, printed_criterion,
-                       wilson_ward_critical)
+from .criteria import (LongWaveCriterion, has_symbolic_longwave, longwave_coefficients, positive_intervals,
+                       printed_criterion, wilson_ward_critical)
 from .delays import DelayMethod
 from .linear import LinearRing
 from .neutral import NeutralSolver, StableSet
@@ -145,15 +145,7 @@ def _intersect(a: list[tuple[float, float]], b: list[tuple[float, float]]) -> li
 def _longwave_set(ring: LinearRing, h: float, a_max: float, method) -> list[tuple[float, float]]:
     """Intervals of ``(0, a_max]`` where ``lambda_2 > 0``, from the numeric expansion
     (cells too large for the symbolic route)."""
-    from scipy.optimize import brentq
-
-    f = lambda x: longwave_coefficients(ring, h, x, method)[1]
-    grid = np.geomspace(1e-6 * a_max, a_max, 200)
-    vals = np.array([f(x) for x in grid])
-    edges = [brentq(f, grid[k], grid[k + 1], xtol=1e-14, rtol=4 * np.finfo(float).eps)
-             for k in np.flatnonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0)]
-    pts = [0.0, *edges, a_max]
-    return [(lo, hi) for lo, hi in zip(pts[:-1], pts[1:]) if f(0.5 * (lo + hi)) > 0]
+    return positive_intervals(lambda x: longwave_coefficients(ring, h, x, method)[1], a_max, 200)
 
 
 def stability_map(
@@ -258,7 +250,7 @@ def stability_map(
             if lw_crit is None and limit and limit[-1][1] >= a_max:  # e.g. stable for every a
                 lw_crit = limit[-1][0]
             ww = wilson_ward_critical(m.base, float(h[k]), a_max) if hdv_string else None
-            points.append(StabilityPoint(float(h[k]), None if has_slope is False else float(slopes[k]),
+            points.append(StabilityPoint(float(h[k]), float(slopes[k]) if has_slope else None,
                                          intervals, th, lw_crit, st.unstable_at_a_max, ww))
         curves.append(NeutralCurve(m.tau_f, m.tau_b, points))
         notes.extend(_disagreements(printed.label if printed else None, "printed", m, points, a_max,

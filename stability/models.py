@@ -17,6 +17,7 @@ compiles it, so a law defined once is analysed and simulated consistently.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import runpy
 import tomllib
@@ -244,8 +245,7 @@ def _with_parameters(model: CarFollowingModel, overrides: Mapping[str, float]) -
                          f"parameters: {', '.join(sorted(by_name)) or 'none'})")
     params = dict(model.parameters)
     params.update({by_name[k]: float(x) for k, x in overrides.items()})
-    return CarFollowingModel(model.acceleration, params, model.name, model.ovf, model.template,
-                             model.headway_range)
+    return dataclasses.replace(model, parameters=params)
 
 
 def resolve_base(spec: str, overrides: Sequence[str] = (), ovf: OptimalVelocity | None = None) -> CarFollowingModel:
