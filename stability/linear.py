@@ -351,7 +351,8 @@ class LinearRing:
             mats.append(B)
         return DelaySystem(tuple(lags), tuple(mats))
 
-    def matrix_polynomial(self, theta: float, h: float, a: float, method: DelayMethod | str) -> np.ndarray:
+    def matrix_polynomial(self, theta: float, h: float, a: float, method: DelayMethod | str,
+                          partials: np.ndarray | None = None) -> np.ndarray:
         """Coefficients ``C_j`` (lowest power first) of ``Q(lambda) P(lambda, theta)``.
 
         ``Q`` is the product of the rational treatment's denominators (one per distinct delay),
@@ -361,7 +362,7 @@ class LinearRing:
         method = DelayMethod.parse(method)
         if method.is_exact and (len(self.lags) > 1 or self.reaction_delay > 0):
             raise ValueError("exact delays do not give a matrix polynomial")
-        pv = self.partial_values(h, a)
+        pv = self.partial_values(h, a) if partials is None else partials
         coeff = self._factor * pv[self._point, self._partial] * np.exp(1j * theta * self._shift)
         P = np.polynomial.polynomial
         rat = {}

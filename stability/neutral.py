@@ -31,10 +31,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import dataclasses
+
 import numpy as np
 
 from .delays import DelayMethod
-from ._kernels import branch_signs, phase_sum
+from ._kernels import branch_scan, match_branches, phase_sum
 from .linear import LinearRing
 from .roots import matrix_polynomial_roots
 
@@ -68,13 +70,22 @@ class StableSet:
     crossings : list of Crossing
         Every crossing in ``(0, a_max]``, ascending in ``a``.
     unstable_at_a_max : int
-        Roots in the right half-plane at ``a_max`` (all modes; a conjugate pair counts twice).
+        Roots in the right half-plane at ``a_max`` over every mode of the ring (modes
+        ``theta`` and ``-theta`` both counted; a conjugate pair counts twice).
+    certified : bool
+        Whether independent root counts (argument principle) at points just inside and just
+        outside every end, and inside every interval, equal those the crossings predict.
     """
 
     h: float
     intervals: list[tuple[float, float | None]]
     crossings: list[Crossing] = field(default_factory=list)
     unstable_at_a_max: int = 0
+    certified: bool = True
+
+    def count_at(self, a: float) -> int:
+        """Unstable roots at sensitivity ``a`` implied by the anchor count and the crossings."""
+        return self.unstable_at_a_max - sum(c.direction for c in self.crossings if c.a > a)
 
     @property
     def critical_a(self) -> float | None:
@@ -141,8 +152,6 @@ class NeutralSolver:
         self.omega_step = omega_step
         self._real_mode = np.isclose(self.modes, 0.0) | np.isclose(self.modes, np.pi)
         self._tau = max(ring.lags) + ring.reaction_delay
-        nonzero = self.modes[self.modes > 1e-12]
-        self._omega_min = 1e-3 * (nonzero.min() / np.pi if nonzero.size else 1.0)
 
     # -- bounds and grids ---------------------------------------------------------------------
     def _radius(self, C: np.ndarray) -> float:
@@ -179,19 +188,6 @@ class NeutralSolver:
             real = roots[np.abs(roots.imag) < 1e-9 * (1 + np.abs(roots))].real
             worst = max(worst, real.max(initial=0.0))
         return 1.05 * worst + 0.05
-
-    def _omega_grid(self, R: float, real: bool) -> np.ndarray:
-        """Frequencies in ``(0, R]`` (and their negatives for a complex mode).
-
-        Geometric (3 % spacing) from ``1e-3 R theta_min / pi``, since crossing frequencies scale
-        with ``V'`` and with the smallest mode angle ``theta_min``, merged with a uniform grid
-        fine enough for the delay factors (``omega_step``); ``omega = 0`` (the translation root)
-        is never a grid point.
-        """
-        step = self.omega_step or min(R / 200, 0.05 / self._tau if self._tau > 0 else np.inf)
-        geo = np.geomspace(self._omega_min * R, R, int(np.ceil(-np.log(self._omega_min) / np.log(1.03))) + 1)
-        pos = np.union1d(geo, np.arange(1, int(np.ceil(R / step)) + 1) * (R / np.ceil(R / step)))
-        return pos if real else np.concatenate((-pos[::-1], pos))
 
     def _coefficients(self, h: np.ndarray) -> np.ndarray:
         """Partials as polynomials in ``sigma = a^(1/k)``: coefficients, shape ``(H, points, 3, d + 1)``.
@@ -258,15 +254,17 @@ class NeutralSolver:
 
     # -- main ------------------------------------------------------------------------------------
     def solve(self, h_values, progress=None) -> list[StableSet]:
-        """Stable sets at each headway in ``h_values``.
+        """Stable sets at each headway in ``h_values``, each certified by root counts.
 
         Parameters
         ----------
         h_values : array_like of float
         progress : callable, optional
-            Called as ``progress(done, total)`` after each mode.
+            Called as ``progress(done, total)`` after each mode of the first pass.
         """
         h_all = np.atleast_1d(np.asarray(h_values, dtype=float))
+        if not np.all(np.isfinite(h_all)):
+            raise ValueError(f"headways must be finite numbers, got {h_all[~np.isfinite(h_all)][0]}")
         C = self._coefficients(h_all)
         if not np.all(np.isfinite(C)):
             bad = h_all[~np.isfinite(C).reshape(h_all.size, -1).all(axis=1)]
@@ -277,93 +275,231 @@ class NeutralSolver:
         key = np.round(C.reshape(h_all.size, -1), 12)
         _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
         h, C = h_all[first], C[first]
+        sets = self._solve_certified(h, C, fine=0, progress=progress)
+        retry = [i for i, s in enumerate(sets) if not s.certified]
+        for level in (1, 2):  # finer frequency grids for what could not be certified
+            if not retry:
+                break
+            again = self._solve_certified(h[retry], C[retry], fine=level)
+            for i, s in zip(retry, again):
+                sets[i] = s
+            retry = [i for i in retry if not sets[i].certified]
+        return [dataclasses.replace(sets[i], h=float(x)) for x, i in zip(h_all, np.ravel(inverse))]
+
+    def _solve_certified(self, h, C, fine: int, progress=None) -> list[StableSet]:
+        """One pass: crossings and anchor counts, intervals, then the counts that certify them."""
         R = self._radius(C)
         H = h.size
         crossings: list[list[Crossing]] = [[] for _ in range(H)]
         anchor = np.zeros(H, dtype=int)
+        resolved = np.ones(H, dtype=bool)
+        s_top = np.full(H, self._s_max)
         pending = []
         for mi, theta in enumerate(self.modes):
             real = bool(self._real_mode[mi])
-            omega = self._omega_grid(R, real)
-            lam = 1j * omega
-            if self._fast and self._degree == 1:
-                c0, c1 = C[..., 0], C[..., 1]
-                kappa = self._kappa(theta, lam)
-                Dr = self.method.factor(lam, self.ring.reaction_delay)
-                signs = branch_signs(lam, Dr, kappa, c0[:, 0, :], c1[:, 0, :])
-                hi, g = np.nonzero(signs[:, :-1] != signs[:, 1:])
-                num, den = self._factors(lam[np.r_[g, g + 1]], kappa[np.r_[g, g + 1]],
-                                         c0[np.r_[hi, hi]], c1[np.r_[hi, hi]])
-                m = hi.size
-                cands = self._candidates(omega, hi, g, (num[:m], den[:m]), (num[m:], den[m:]))
-            else:
-                if self._fast:
-                    kappa = self._kappa(theta, lam)
-                    Dr = self.method.factor(lam, self.ring.reaction_delay)
-                    ab = self._branches_polynomial(lam, Dr, kappa, C)
-                else:
-                    P0, P1 = self._branches_generic(theta, lam, h, C)
-                    with np.errstate(divide="ignore", invalid="ignore"):
-                        ab = np.linalg.eigvals(-np.linalg.solve(P1, P0))
-                # branches at sigma < 0 are no parameter values and would cancel flips of the
-                # ones that are (the IDM's mirrored root often crosses in the same interval)
-                im = np.where(np.isfinite(ab.imag) & (ab.real > 0), ab.imag, 1.0)
-                s = np.prod(np.sign(im), axis=-1)
-                hi, g = np.nonzero((s[:, :-1] * s[:, 1:]) < 0)
-                one = np.ones_like(ab[hi, g])
-                cands = self._candidates(omega, hi, g, (ab[hi, g], one), (ab[hi, g + 1], one))
-            pending.append((cands[0], np.full(cands[0].size, mi), *cands[1:]))
-            if self.method.kind == "taylor":
-                anchor += self._count_polynomial(theta, h)
-            else:
-                anchor += self._count(theta, real, R, h, C)
+            w_lo = self._low_frequency(theta, C)
+            pending.append(self._scan(mi, theta, real, R, w_lo, C, fine))
+            cnt = self._mode_count(theta, real, R, w_lo, C, s_top)
+            resolved &= cnt >= 0
+            anchor += self._weight(mi) * np.maximum(cnt, 0)
             if progress is not None:
                 progress(mi + 1, len(self.modes))
         for hi, mi, om, s_, d in self._refine(C, *map(np.concatenate, zip(*pending))):
-            weight = 2 if self._real_mode[mi] else 1
-            crossings[hi].append(Crossing(s_ ** self._k, float(self.modes[mi]), om, weight * d))
+            # a complex mode's crossing has its twin in mode -theta; a real mode's, at -omega
+            crossings[hi].append(Crossing(s_ ** self._k, float(self.modes[mi]), om, 2 * d))
         sets = [self._intervals(h[i], crossings[i], int(anchor[i])) for i in range(H)]
-        return [StableSet(float(x), sets[i].intervals, sets[i].crossings, sets[i].unstable_at_a_max)
-                for x, i in zip(h_all, np.ravel(inverse))]
+        return self._certify(sets, h, C, R, resolved)
+
+    def _weight(self, mi: int) -> int:
+        """How many roots a count of mode ``mi`` stands for per root counted: a complex mode
+        ``theta`` has the twin ``-theta`` with the conjugate roots (a real mode's count covers
+        both halves of the plane already)."""
+        return 1 if self._real_mode[mi] else 2
+
+    def _certify(self, sets, h, C, R, resolved) -> list[StableSet]:
+        """Count roots (argument principle, every mode) at points just inside and just outside
+        every reported end and inside every interval; a count that differs from the one the
+        crossings predict leaves the headway uncertified."""
+        eps = 1e-6
+        rows, sig, expect = [], [], []
+        for i, st in enumerate(sets):
+            pts = []
+            for lo, hi in st.intervals:
+                top = self.a_max if hi is None else hi
+                pts.append(0.5 * (lo + top))
+                if lo > 0:
+                    pts += [lo * (1 + eps), lo * (1 - eps)]
+                if hi is not None:
+                    pts += [hi * (1 - eps), hi * (1 + eps)]
+            if not st.intervals and st.crossings:  # nothing stable: check the segments' middles
+                edges = [0.0] + [c.a for c in st.crossings] + [self.a_max]
+                pts += [0.5 * (x + y) for x, y in zip(edges[:-1], edges[1:]) if y > x][-4:]
+            for a_ in pts:
+                if 0 < a_ <= self.a_max:
+                    rows.append(i)
+                    sig.append(a_ ** (1.0 / self._k))
+                    expect.append(st.count_at(a_))
+        ok = resolved.copy()
+        if rows:
+            rows_, sig_ = np.array(rows), np.array(sig)
+            total = np.zeros(rows_.size, dtype=int)
+            good = np.ones(rows_.size, dtype=bool)
+            for mi, theta in enumerate(self.modes):
+                w_lo = self._low_frequency(theta, C)
+                cnt = self._mode_count(theta, bool(self._real_mode[mi]), R, w_lo, C[rows_], sig_)
+                good &= cnt >= 0
+                total += self._weight(mi) * np.maximum(cnt, 0)
+            bad = rows_[~good | (total != np.array(expect))]
+            ok[bad] = False
+        return [dataclasses.replace(st, certified=bool(ok[i])) for i, st in enumerate(sets)]
+
+    def _low_frequency(self, theta: float, C: np.ndarray) -> float:
+        """Lowest frequency the crossing search must resolve for mode ``theta``.
+
+        Near ``lambda = 0`` the branch factors are polynomials in ``lambda`` (delay factors vary
+        on the scale ``1 / tau`` only); below a thousandth of the smallest nonzero magnitude of
+        their zeros, and of ``1 / tau``, every factor's phase is constant to about ``1e-3`` rad,
+        so no branch can become real there. The scale comes from the problem (``V'``, the mode
+        angle, the delays), never from ``a_max``.
+        """
+        scales = []
+        if self._tau > 0:
+            scales.append(1.0 / self._tau)
+        if self._fast:
+            kappa = self._kappa(theta, np.zeros(1))[0]
+            for m in range(self._degree + 1):
+                cm = C[:, 0, :, m]  # (H, 3): f_h, f_dv, f_v coefficients of sigma^m
+                # q_m(lambda) = [m == 0] lambda^2 - (c_v lambda + (c_h + c_dv lambda) kappa_j)
+                a2 = np.full((cm.shape[0], kappa.size), 1.0 if m == 0 else 0.0, dtype=complex)
+                a1 = -(cm[:, None, 2] + cm[:, None, 1] * kappa[None, :])
+                a0 = -cm[:, None, 0] * kappa[None, :]
+                with np.errstate(all="ignore"):
+                    lin = -a0 / a1
+                    disc = np.sqrt(a1 ** 2 - 4 * a2 * a0)
+                    quad = np.concatenate(((-a1 + disc) / (2 * a2), (-a1 - disc) / (2 * a2)), axis=-1)
+                for z in (np.where(a2 == 0, lin, np.nan), np.where(a2 != 0, quad[..., :kappa.size], np.nan),
+                          np.where(a2 != 0, quad[..., kappa.size:], np.nan)):
+                    mag = np.abs(z[np.isfinite(z)])
+                    scales.extend(mag[mag > 1e-12 * (1 + mag.max(initial=0.0))].tolist())
+        if not scales:
+            scales.append(1e-6)
+        return 1e-3 * min(scales)
+
+    def _omega_grid(self, R: float, real: bool, w_lo: float, fine: int = 0) -> np.ndarray:
+        """Frequencies in ``[w_lo, R]`` (and their negatives for a complex mode).
+
+        Geometric (2 % spacing, finer on retries) from ``w_lo`` (:meth:`_low_frequency`) to the
+        bound ``R`` of every crossing frequency, merged with a uniform grid fine enough for the
+        delay factors; ``omega = 0`` (the translation root) is never a grid point. Where the
+        factors still turn fast between points the scan subdivides (:meth:`_scan`).
+        """
+        ratio = 1.02 ** (0.25 ** fine)
+        w_lo = min(w_lo, 1e-3 * R) * 1e-3 ** fine
+        geo = np.geomspace(w_lo, R, int(np.ceil(np.log(R / w_lo) / np.log(ratio))) + 1)
+        step = self.omega_step or min(R / 200, 0.05 / self._tau if self._tau > 0 else np.inf)
+        count = min(int(np.ceil(R / step)), 20000 * 4 ** fine)
+        pos = np.union1d(geo, np.arange(1, count + 1) * (R / count))
+        return pos if real else np.concatenate((-pos[::-1], pos))
+
+    def _evaluate(self, theta, omega, C):
+        """Signs of every branch's ``Im a_j`` and two smooth phases per grid point.
+
+        Returns ``(signs, phase_a, phase_b, data)``: ``signs`` of shape ``(H, G, n)`` changes
+        where branch ``j`` becomes real (branches are continued along the grid, so a change is
+        seen even when two branches cross the real axis between the same points);
+        ``phase_a``, ``phase_b`` of shape ``(H, G)`` are phases of symmetric functions of the
+        branches (products of the factors' ends) whose fast turning marks near-axis zeros or
+        poles; ``data`` is what :meth:`_candidates` needs.
+        """
+        lam = 1j * omega
+        if self._fast:
+            kappa = self._kappa(theta, lam)
+            if len(self.ring.lags) > 1:  # K varies with lambda: continue its eigenvalues
+                kappa = match_branches(kappa[None])[0]
+            Dr = self.method.factor(lam, self.ring.reaction_delay)
+            if self._degree == 1:
+                signs, pa, pb = branch_scan(lam, Dr, kappa, C[:, 0, :, 0], C[:, 0, :, 1])
+                return signs, pa, pb, kappa
+            ab = self._branches_polynomial(lam, Dr, kappa, C)
+        else:
+            P0, P1 = self._branches_generic(theta, lam, np.zeros(C.shape[0]), C)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ab = np.linalg.eigvals(-np.linalg.solve(P1, P0))
+        ab = match_branches(np.where(np.isfinite(ab), ab, 1e300))
+        # branches at sigma < 0 are no parameter values and would give spurious changes
+        # (the IDM's mirrored root often crosses in the same interval)
+        signs = np.where((np.abs(ab) < 1e299) & (ab.real > 0), np.sign(ab.imag), 1).astype(np.int8)
+        with np.errstate(all="ignore"):
+            fin = np.where(np.abs(ab) < 1e299, ab, 1.0)
+            pa = np.angle(np.prod(fin / (np.abs(fin) + 1e-300), axis=-1))
+            shifted = fin - self._s_max
+            pb = np.angle(np.prod(shifted / (np.abs(shifted) + 1e-300), axis=-1))
+        return signs, pa, pb, ab
+
+    def _scan(self, mi, theta, real, R, w_lo, C, fine):
+        """Candidate crossings of mode ``theta``: sign changes of each branch's ``Im a_j`` on a
+        grid refined wherever the factors' phases turn by more than ``pi / 8`` between points."""
+        omega = self._omega_grid(R, real, w_lo, fine)
+        limit = np.pi / 8 * 0.5 ** fine
+        for _ in range(12):
+            signs, pa, pb, data = self._evaluate(theta, omega, C)
+            jump = np.maximum(np.abs(_wrap(np.diff(pa, axis=-1))), np.abs(_wrap(np.diff(pb, axis=-1)))).max(axis=0)
+            lo, hi = omega[:-1], omega[1:]
+            flag = (jump > limit) & (lo * hi > 0) & (hi - lo > 1e-12 * np.abs(hi))
+            if not flag.any():
+                break
+            a, b = lo[flag], hi[flag]
+            # geometric midpoints: the grid is geometric and the structure scale-free near 0
+            t = np.array([0.25, 0.5, 0.75])
+            new = np.sign(a)[:, None] * np.abs(a)[:, None] ** (1 - t) * np.abs(b)[:, None] ** t
+            omega = np.union1d(omega, new.ravel())
+        hi_, g, j = np.nonzero(signs[:, :-1] != signs[:, 1:])
+        if self._fast and self._degree == 1:
+            kappa = data
+            num, den = self._factors(1j * omega[np.r_[g, g + 1]], kappa[np.r_[g, g + 1]],
+                                     C[..., 0][np.r_[hi_, hi_]], C[..., 1][np.r_[hi_, hi_]])
+            m = hi_.size
+            idx = np.arange(m)
+            left = (num[:m][idx, j], den[:m][idx, j])
+            right = (num[m:][idx, j], den[m:][idx, j])
+        else:
+            left = (data[hi_, g, j], np.ones(hi_.size, dtype=complex))
+            right = (data[hi_, g + 1, j], np.ones(hi_.size, dtype=complex))
+        cands = self._candidates(omega, hi_, g, left, right)
+        return (cands[0], np.full(cands[0].size, mi), *cands[1:])
+
+    def _mode_count(self, theta, real, R, w_lo, C, s) -> np.ndarray:
+        """Roots of mode ``theta`` with ``Re lambda > 0`` per row, at ``sigma = s`` (per row);
+        ``-1`` where the count did not resolve."""
+        if self.method.kind == "taylor":
+            return self._count_polynomial(theta, C, s)
+        try:
+            return self._count(theta, real, R, w_lo, self._at(C, s))
+        except RuntimeError:
+            if C.shape[0] == 1:
+                return np.array([-1])
+            # resolve row by row, so one hard row does not spoil the others
+            return np.concatenate([self._mode_count(theta, real, R, w_lo, C[i:i + 1], s[i:i + 1])
+                                   for i in range(C.shape[0])])
 
     def _candidates(self, omega, hi, g, left, right):
-        """Refine grid intervals where some branch ``a_j = num_j / den_j`` becomes real.
+        """Starting points for the refinement of each flagged interval ``[omega[g], omega[g+1]]``.
 
-        ``left`` and ``right`` are ``(num, den)`` of every branch at both ends of each flagged
-        interval ``[omega[g], omega[g+1]]`` (headway ``hi``). Returns (headway index, omega0, a0):
-        ``num`` and ``den`` of the branch nearest to the real axis are interpolated linearly
-        across the interval (both are smooth in ``omega``, unlike their ratio) and
-        ``Im(num conj(den)) = 0``, a quadratic in the interpolation parameter, is solved exactly.
+        ``left`` and ``right`` are ``(num, den)`` of the flagged branch at both ends (headway
+        ``hi``). Returns (headway index, omega0, sigma0, grid step): ``num`` and ``den`` are
+        interpolated linearly across the interval (both are smooth in ``omega``, unlike their
+        ratio) and ``Im(num conj(den)) = 0``, a quadratic in the interpolation parameter, is
+        solved exactly.
         """
         # the interval around omega = 0 only holds the trivial root lambda = 0 at a = 0
         off = omega[g] * omega[g + 1] > 0
         hi, g = hi[off], g[off]
-        left, right = (left[0][off], left[1][off]), (right[0][off], right[1][off])
-        if hi.size == 0:
-            return np.zeros(0, dtype=int), np.zeros(0), np.zeros(0), np.zeros(0)
-        with np.errstate(all="ignore"):
-            ab0, ab1 = left[0] / left[1], right[0] / right[1]
-        # match each branch to its nearest value at the next grid point; every matched branch
-        # whose imaginary part changes sign gives a candidate
-        dist = np.abs(ab1[:, None, :] - ab0[:, :, None])
-        j1 = np.argmin(np.where(np.isfinite(dist), dist, np.inf), axis=-1)  # (C, n)
-        c_idx = np.arange(hi.size)[:, None]
-        flip = np.sign(ab0.imag) * np.sign(ab1[c_idx, j1].imag) < 0
-        none = ~flip.any(axis=1)
-        if none.any():  # matching confused: fall back to the branch nearest the real axis
-            with np.errstate(invalid="ignore"):
-                near = np.where(np.isfinite(ab0), np.abs(np.sin(np.angle(ab0))), np.inf)
-            flip[none, np.argmin(near[none], axis=-1)] = True
-        ci, j0 = np.nonzero(flip)
-        hi, g = hi[ci], g[ci]
-        n0, d0 = left[0][ci, j0], left[1][ci, j0]
-        n1, d1 = right[0][ci, j1[ci, j0]], right[1][ci, j1[ci, j0]]
+        n0, d0, n1, d1 = left[0][off], left[1][off], right[0][off], right[1][off]
         # Im((n0 + t dn) conj(d0 + t dd)) = c0 + c1 t + c2 t^2
         dn, dd = n1 - n0, d1 - d0
         c0_ = (n0 * d0.conj()).imag
         c1_ = (dn * d0.conj() + n0 * dd.conj()).imag
         c2_ = (dn * dd.conj()).imag
-        t = np.full(hi.size, 0.5)
         with np.errstate(all="ignore"):
             disc = np.sqrt(np.maximum(c1_**2 - 4 * c2_ * c0_, 0))
             roots = np.stack([(-c1_ + disc) / (2 * c2_), (-c1_ - disc) / (2 * c2_), -c0_ / c1_], -1)
@@ -374,7 +510,7 @@ class NeutralSolver:
         om = omega[g] + t * (omega[g + 1] - omega[g])
         with np.errstate(all="ignore"):
             aa = ((n0 + t * dn) / (d0 + t * dd)).real
-        keep = np.isfinite(aa) & (aa > 1e-9 * self._s_max) & (aa < 1.5 * self._s_max + 1)
+        keep = np.isfinite(aa) & (aa > 0) & (aa < 1.5 * self._s_max + 1)
         step = omega[g + 1] - omega[g]
         return hi[keep], om[keep], aa[keep], step[keep]
 
@@ -439,7 +575,7 @@ class NeutralSolver:
             active[good[done]] = False
         ok &= ~active  # converged
         # stayed in its bracket, in range, and off the trivial root lambda = 0 at a = 0
-        ok &= (np.abs(om - om0) < 4 * grid_step) & (aa > 1e-9 * self._s_max) & (aa <= self._s_max)
+        ok &= (np.abs(om - om0) < 4 * grid_step) & (aa > 0) & (aa <= self._s_max)
         ok &= ~real | (om > 1e-9)
         if not ok.any():
             return []
@@ -456,57 +592,73 @@ class NeutralSolver:
             & (np.abs(om[1:] - om[:-1]) < 1e-7 * (1 + np.abs(om[1:]))) \
             & (np.abs(aa[1:] - aa[:-1]) < 1e-7 * (1 + aa[1:]))
         keep = ~dup & (direction != 0)
-        return list(zip(hi[keep].tolist(), mi[keep].tolist(), om[keep].tolist(), aa[keep].tolist(),
-                        direction[keep].tolist()))
+        hi, mi, om, aa, direction = hi[keep], mi[keep], om[keep], aa[keep], direction[keep]
+        direction = direction * self._multiplicity(mi, om, aa, hi, C)
+        return list(zip(hi.tolist(), mi.tolist(), om.tolist(), aa.tolist(), direction.tolist()))
 
-    def _count(self, theta, real, R, h, C) -> np.ndarray:
-        """Roots with ``Re lambda > 0`` at ``a_max`` per headway, by the argument principle.
+    def _multiplicity(self, mi, om, ss, hi, C) -> np.ndarray:
+        """Number of branches through each crossing: repeated factors of ``det P`` (identical
+        platoons in a cell) cross together."""
+        out = np.ones(mi.size, dtype=int)
+        if not (self._fast and self._degree == 1) or mi.size == 0:
+            return out
+        lam = 1j * om
+        num, den = self._factors(lam, self._kappa(self.modes[mi], lam), C[hi][..., 0], C[hi][..., 1])
+        with np.errstate(all="ignore"):
+            rel = np.abs(num - ss[:, None] * den) / (np.abs(num) + np.abs(ss[:, None] * den))
+        return np.maximum(1, np.sum(rel < 1e-6, axis=-1))
+
+    def _count(self, theta, real, R, w_lo, pv) -> np.ndarray:
+        """Roots with ``Re lambda > 0`` per row of partials ``pv``, by the argument principle.
 
         The path runs up the imaginary axis and back along the arc ``|lambda| = R`` in the right
         half-plane: a clockwise loop, so the count is minus its winding number. For a real mode
         only the upper half is walked; by conjugate symmetry the lower half adds as much.
         """
-        # a coarse path suffices: fast-turning segments are subdivided by _phase_change. The
-        # phase turns by about n pi along the axis and 2 n pi along the arc, so the sampling
-        # grows with n: a step must never turn by a full 2 pi unseen.
+        # fast-turning segments are subdivided by _phase_change, but a step must never turn by
+        # a full 2 pi unseen: the phase turns by about n pi along the axis and 2 n pi along the
+        # arc, so the sampling grows with n; and the roots cluster at the problem's own
+        # frequency scales, so the axis is sampled geometrically (5 %) down to its low frequency.
         n = self.ring.n
         m = max(96, 8 * n)
-        axis = np.union1d(np.linspace(0, R, m + 1)[1:], np.geomspace(1e-7 * R, R / m, 12))
+        w0 = min(w_lo, 1e-7 * R)
+        axis = np.union1d(np.linspace(0, R, m + 1)[1:],
+                          np.geomspace(w0, R, int(np.ceil(np.log(R / w0) / np.log(1.05))) + 1))
         axis = axis if real else np.concatenate((-axis[::-1], axis))
         phi = np.linspace(np.pi / 2, 0.0 if real else -np.pi / 2, max(65, 16 * n + 1))
         path = np.concatenate((1j * axis, R * np.exp(1j * phi)))
         if not real:
             path = np.append(path, path[0])
-        pv = self._at(C, self._s_max)  # partials at a_max
-        total = self._phase_change(theta, path, h, pv)
+        total = self._phase_change(theta, path, pv)
         if real:  # the path starts a hair above 0, where the function is real: add that bit
-            start = self._phase(theta, path[:2], h, pv)[:, 0]
+            start = self._phase(theta, path[:2], pv)[:, 0]
             total = total + (start - np.pi * np.round(start / np.pi))
         winding = (2 if real else 1) * total / (2 * np.pi)
-        count = np.rint(-winding).astype(int)
-        if np.any(np.abs(winding + count) > 0.1):
-            raise RuntimeError(f"argument-principle count did not resolve at theta={theta:g}")
+        fin = np.isfinite(winding)
+        count = np.where(fin, np.rint(np.where(fin, -winding, 0.0)), -1).astype(int)
+        count[fin & (np.abs(winding + count) > 0.1)] = -1  # unresolved
         return count
 
-    def _count_polynomial(self, theta, h) -> np.ndarray:
-        """Roots with ``Re lambda > 0`` at ``a_max`` from the eigenvalues of the matrix polynomial
+    def _count_polynomial(self, theta, C, s) -> np.ndarray:
+        """Roots with ``Re lambda > 0`` per row from the eigenvalues of the matrix polynomial
         (first-order Taylor treatment, where the half-disk bound does not hold)."""
-        out = np.zeros(len(h), dtype=int)
-        for i, x in enumerate(h):
-            C = self.ring.matrix_polynomial(theta, x, self.a_max, self.method)
-            r = matrix_polynomial_roots(C)
+        pv = self._at(C, s)
+        out = np.zeros(C.shape[0], dtype=int)
+        for i in range(C.shape[0]):
+            r = matrix_polynomial_roots(self.ring.matrix_polynomial(theta, 0.0, 0.0, self.method,
+                                                                    partials=pv[i]))
             if theta == 0.0:
                 r = np.delete(r, np.argmin(np.abs(r)))
             out[i] = int(np.sum(r.real > 0))
         return out
 
-    def _phase_change(self, theta, path, h, pv) -> np.ndarray:
-        """Continuous change of ``arg det P`` along ``path`` for every headway.
+    def _phase_change(self, theta, path, pv) -> np.ndarray:
+        """Continuous change of ``arg det P`` along ``path`` for every row of partials ``pv``.
 
         Segments over which the phase turns by more than ``pi/4`` (a root close to the path)
         are subdivided, recursively, until every step is resolved.
         """
-        steps = _wrap(np.diff(self._phase(theta, path, h, pv), axis=-1))
+        steps = _wrap(np.diff(self._phase(theta, path, pv), axis=-1))
         total = steps.sum(axis=-1)
         hi, k = np.nonzero(np.abs(steps) > np.pi / 4)
         z0, z1 = path[k], path[k + 1]
@@ -522,33 +674,34 @@ class NeutralSolver:
             np.add.at(total, hi, np.where(bad, 0.0, sub).sum(axis=-1))
             r, c = np.nonzero(bad)
             hi, z0, z1 = hi[r], pts[r, c], pts[r, c + 1]
-        raise RuntimeError(f"phase of the characteristic function unresolved at theta={theta:g}")
+        total[np.unique(hi)] = np.nan  # unresolved rows
+        return total
 
-    def _phase(self, theta, path, h, pv) -> np.ndarray:
-        """``arg det P`` with the partials ``pv`` (at ``a_max``) along ``path`` for every headway,
-        shape ``(H, len(path))``.
+    def _phase(self, theta, path, pv) -> np.ndarray:
+        """``arg det P`` (modulo ``2 pi``) with the partials ``pv`` of each row along ``path``,
+        shape ``(rows, len(path))``.
 
         At ``theta = 0`` the translation root is deflated: the phase is that of ``det P / lambda``.
         """
         if self._fast:
             kappa = self._kappa(theta, path)
             Dr = self.method.factor(path, self.ring.reaction_delay)
-            phase = phase_sum(path, Dr, kappa, pv[:, 0, :], np.zeros_like(pv[:, 0, :]), 0.0)
+            phase = phase_sum(path, Dr, kappa, np.ascontiguousarray(pv[:, 0, :]))
         else:
-            phase = np.empty((len(h), path.size))
-            for i, x in enumerate(h):
-                P = self.ring.mode_matrix(path, theta, x, self.a_max, self.method, partials=pv[i])
+            phase = np.empty((pv.shape[0], path.size))
+            for i in range(pv.shape[0]):
+                P = self.ring.mode_matrix(path, theta, 0.0, 0.0, self.method, partials=pv[i])
                 phase[i] = np.angle(np.linalg.det(P))
         return phase if theta != 0.0 else phase - np.angle(path)[None, :]
 
     def _phase_points(self, theta, lam, hi, pv) -> np.ndarray:
-        """``arg det P`` (deflated at ``theta = 0``) at points ``lam`` for headways ``hi``."""
+        """``arg det P`` (deflated at ``theta = 0``) at points ``lam`` for rows ``hi``."""
         if self._fast:
             num, _ = self._factors(lam, self._kappa(theta, lam), pv[hi], pv[hi])
-            phase = np.angle(num).sum(axis=-1)
+            phase = np.angle(np.prod(num / (np.abs(num) + 1e-300), axis=-1))
         else:
             phase = np.array([np.angle(np.linalg.det(self.ring.mode_matrix(
-                lam[k:k + 1], theta, 0.0, self.a_max, self.method, partials=pv[i])[0]))
+                lam[k:k + 1], theta, 0.0, 0.0, self.method, partials=pv[i])[0]))
                 for k, i in enumerate(hi)])
         return phase if theta != 0.0 else phase - np.angle(lam)
 
