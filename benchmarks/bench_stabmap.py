@@ -8,6 +8,9 @@ modes, each from a Chebyshev spectral discretization of the mode's delay system 
 refinement, no reuse across headways). It is far too slow for all 1505 points, so it runs on
 an evenly spread subsample and its time is scaled to the full workload.
 
+It also times the neutral solver with and without its certificate (the independent root counts
+at every reported end), in the same process.
+
 Run:  python benchmarks/bench_stabmap.py [--baseline-points 4]
 """
 
@@ -23,6 +26,7 @@ import numpy as np
 
 from stability import Arrangement, LinearRing, PlatoonModel
 from stability.maps import stability_map
+from stability.neutral import NeutralSolver
 from stability.roots import ring_modes
 from stability.spectral import spectral_eigenvalues
 
@@ -72,7 +76,22 @@ def main() -> None:
     sm = stability_map(PlatoonModel("twoway"), Arrangement.uniform(4), delays=DELAYS, headways=h,
                        ring_vehicles=120)
     t_fast = time.perf_counter() - t
-    print(f"engine, in process: {t_fast:.2f} s for {len(DELAYS) * h.size} (delay, h) points")
+    print(f"engine, in process: {t_fast:.2f} s for {len(DELAYS) * h.size} (delay, h) points, "
+          f"{sum(pt.certified for c in sm.curves for pt in c.points)} certified")
+
+    # the cost of certification: the same crossing search without the root counts that check it
+    t = time.perf_counter()
+    for d in DELAYS:
+        NeutralSolver(LinearRing(PlatoonModel("twoway", delay=d), Arrangement.uniform(4)), ring_modes(30),
+                      5.0, certify=False).solve(h)
+    t_plain = time.perf_counter() - t
+    t = time.perf_counter()
+    for d in DELAYS:
+        NeutralSolver(LinearRing(PlatoonModel("twoway", delay=d), Arrangement.uniform(4)), ring_modes(30),
+                      5.0).solve(h)
+    t_cert = time.perf_counter() - t
+    print(f"neutral solver: {t_cert:.2f} s certified, {t_plain:.2f} s without the certificate "
+          f"(ratio {t_cert / t_plain:.2f})")
 
     sub = np.linspace(0, h.size - 1, args.baseline_points).round().astype(int)
     modes = ring_modes(30)

@@ -28,7 +28,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROG,
         description="Exact linear stability maps (stable sensitivity a against equilibrium headway h) "
                     "of multi-platoon car-following models on a ring road or an infinite road.",
-        epilog="Example: stabmap --model twoway --N 4 --delay 0 0.35 0.8 1.2 1.6",
+        epilog="Example: stabmap --model twoway --N 4 --delay 0 0.35 0.8 1.2 1.6\n\n"
+               "Exit status: 0 success; 2 bad input (one line on stderr); 3 results printed, but the "
+               "stable set of at least one point could not be certified by independent root counts "
+               "(marked 'certified: false' in JSON, '?' in the table); 130 interrupted.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     g = ap.add_argument_group("model")
     g.add_argument("--model", choices=["ovm", "none", "front", "twoway"], default="twoway",
@@ -37,7 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--arrangement", metavar="SPEC",
                    help="a repeating cell instead of --N, front to back: '6,1,1' (a platoon of 6, then "
                         "two HDVs), '6x15,1x30' (SIZExCOUNT; size 1 = HDV, '1c' = one connected CAV)")
-    g.add_argument("--p", type=float, default=0.3, help="smoothing factor for the platoon behind (twoway)")
+    g.add_argument("--p", type=float, default=None,
+                   help="smoothing factor for the platoon behind (twoway only; default 0.3)")
     g.add_argument("--delay", type=float, nargs="+", default=[0.0], metavar="T",
                    help="forward communication delay(s) t_df in s; several values give several curves")
     g.add_argument("--delay-bwd", type=float, default=None, metavar="T",
@@ -77,7 +82,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="print the derived long-wave criterion beside the paper's printed theorem")
     o.add_argument("--latex", action="store_true", help="with --criterion: LaTeX instead of plain text")
     o.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    o.add_argument("--force", action="store_true",
+                   help="run work beyond the size limits (cell size, headways, modes, memory)")
     return ap
+
+
+#: Ranges of the physical parameters (beyond them the numbers mean nothing or overflow).
+_RANGES = {"p": (0.0, 100.0), "delay": (0.0, 60.0), "a_max": (0.0, 1e6)}
+#: Size limits of one run (``--force`` lifts them): the engine's dense per-mode matrices
+#: are ``n x n`` at every frequency of a grid of a few thousand points.
+_LIMITS = {"cell vehicles": 400, "headways": 100_000, "modes": 50_000, "memory (GiB)": 8.0}
 
 
 class UsageError(ValueError):
@@ -96,19 +110,37 @@ def _check(args) -> None:
         raise UsageError("give either --N or --arrangement, not both")
     if args.N is not None and args.N < 1:
         raise UsageError(f"--N must be an integer >= 1, got {args.N}")
+    lo, hi = _RANGES["delay"]
     for t in args.delay:
-        if not (np.isfinite(t) and t >= 0):
-            raise UsageError(f"--delay must be >= 0 s, got {t:g}")
+        if not (np.isfinite(t) and lo <= t <= hi):
+            raise UsageError(f"--delay must be between {lo:g} and {hi:g} s, got {t:g}")
     for name in ("delay_bwd", "reaction_delay"):
         t = getattr(args, name)
-        if t is not None and not (np.isfinite(t) and t >= 0):
-            raise UsageError(f"--{name.replace('_', '-')} must be >= 0 s, got {t:g}")
-    if not (np.isfinite(args.p) and args.p >= 0):
-        raise UsageError(f"--p must be >= 0, got {args.p:g}")
-    if not (np.isfinite(args.a_max) and args.a_max > 0):
-        raise UsageError(f"--a-max must be > 0, got {args.a_max:g}")
+        if t is not None and not (np.isfinite(t) and lo <= t <= hi):
+            raise UsageError(f"--{name.replace('_', '-')} must be between {lo:g} and {hi:g} s, got {t:g}")
+    if args.p is not None:
+        lo, hi = _RANGES["p"]
+        if not (np.isfinite(args.p) and lo <= args.p <= hi):
+            raise UsageError(f"--p must be between {lo:g} and {hi:g}, got {args.p:g}")
+        if args.model != "twoway":
+            raise UsageError(f"--p has no effect with --model {args.model}: only the two-way connection "
+                             f"has a backward term")
+    if args.model == "ovm" and (any(args.delay) or args.delay_bwd):
+        raise UsageError("communication delays have no effect with --model ovm (no connection); "
+                         "for a driver's reaction time use --reaction-delay")
+    if not (np.isfinite(args.a_max) and 0 < args.a_max <= _RANGES["a_max"][1]):
+        raise UsageError(f"--a-max must be > 0 and <= {_RANGES['a_max'][1]:g} 1/s, got {args.a_max:g}")
+    if args.h is not None:
+        for x in args.h:
+            if not np.isfinite(x):
+                raise UsageError(f"--h must be a finite headway in m, got {x:g}")
+    if args.h_range is not None and not np.all(np.isfinite(args.h_range)):
+        raise UsageError(f"--h-range must be finite, got {args.h_range[0]:g} {args.h_range[1]:g}")
     if args.h_points < 1:
         raise UsageError(f"--h-points must be >= 1, got {args.h_points}")
+    if args.h_points > _LIMITS["headways"] and not args.force:
+        raise UsageError(f"--h-points {args.h_points} is above the limit {_LIMITS['headways']} for one run; "
+                         f"use fewer, or --force to run it anyway")
     if args.theta_points < 2:
         raise UsageError(f"--theta-points must be >= 2, got {args.theta_points}")
     if args.ring_vehicles is not None and args.ring_vehicles < 1:
@@ -117,6 +149,35 @@ def _check(args) -> None:
         raise UsageError("give either --h or --h-range, not both")
     if args.latex and not args.criterion:
         raise UsageError("--latex goes with --criterion")
+
+
+def _check_size(args, arrangement, headways: int) -> None:
+    """Refuse, up front, work beyond :data:`_LIMITS` (``--force`` lifts the limits)."""
+    if args.force:
+        return
+    n = arrangement.size
+    modes = args.theta_points + 1 if args.ring_vehicles is None else args.ring_vehicles // n // 2 + 1
+    # per headway and frequency: a few complex arrays over the cell's branches
+    memory = 64.0 * headways * n * 6000 / 2**30
+    for name, value in (("cell vehicles", n), ("headways", headways), ("modes", modes),
+                        ("memory (GiB)", memory)):
+        if value > _LIMITS[name]:
+            raise UsageError(f"this run needs {value:.4g} {name}, above the limit {_LIMITS[name]:g} for "
+                             f"one run; use fewer, or --force to run it anyway")
+
+
+def _plot_path(args, arrangement) -> str | None:
+    """The figure's path, checked before any computation."""
+    if args.no_plot:
+        return None
+    path = args.plot if args.plot is not None else f"stabmap_{args.model}_{arrangement.label.replace(',', '-')}.png"
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".png", ".pdf", ".svg"):
+        raise UsageError(f"--plot {path!r}: expected a .png, .pdf or .svg file name")
+    from .io import check_output_path
+
+    check_output_path(path, (".png", ".pdf", ".svg"))
+    return path
 
 
 def _headways(args, base) -> np.ndarray:
@@ -153,7 +214,8 @@ def _table(sm, rows_max: int = 15) -> str:
                   + (f" {'W&W':>8}" if ww else "") + "\n")
         step = max(1, int(np.ceil(len(pts) / rows_max)))
         for pt in pts[::step]:
-            out.write(f"{pt.h:8.3f} {_fmt(pt.slope):>8}  {_fmt_intervals(pt.stable_a):<30} "
+            stable = _fmt_intervals(pt.stable_a) + ("" if pt.certified else " ?")
+            out.write(f"{pt.h:8.3f} {_fmt(pt.slope):>8}  {stable:<30} "
                       f"{_fmt(pt.theorem):>8} {_fmt(pt.longwave):>8}"
                       + (f" {_fmt(pt.wilson_ward):>8}" if ww else "") + "\n")
         if step > 1:
@@ -161,6 +223,8 @@ def _table(sm, rows_max: int = 15) -> str:
     out.write(f"\ntheorem: {theorem}; longwave: derived lambda_2 > 0 boundary"
               + ("; W&W: Wilson & Ward 2011 test" if any(pt.wilson_ward is not None for c in sm.curves
                                                           for pt in c.points) else "") + "\n")
+    if not sm.certified:
+        out.write("?: not certified by independent root counts (treat as unreliable)\n")
     for note in sm.notes:
         out.write(f"note: {note}\n")
     return out.getvalue()
@@ -170,7 +234,7 @@ def _csv(sm) -> str:
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
     w.writerow(["delay", "delay_bwd", "h", "V_prime", "interval", "a_lo", "a_hi", "theorem", "longwave",
-                "wilson_ward"])
+                "wilson_ward", "certified"])
     for curve in sm.curves:
         for pt in curve.points:
             ivs = pt.stable_a or [(None, None)]
@@ -180,7 +244,7 @@ def _csv(sm) -> str:
                             "" if lo is None else lo, "" if hi is None else hi,
                             "" if pt.theorem is None else pt.theorem,
                             "" if pt.longwave is None else pt.longwave,
-                            "" if pt.wilson_ward is None else pt.wilson_ward])
+                            "" if pt.wilson_ward is None else pt.wilson_ward, pt.certified])
     return out.getvalue()
 
 
@@ -223,19 +287,27 @@ def run(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
     from .arrangement import Arrangement, parse_arrangement
+    from .delays import DelayMethod
     from .maps import stability_map
-    from .models import resolve_base
+    from .models import resolve_base, validate_law
     from .ovf import CosineOVF
     from .platoon import PlatoonModel
 
     _check(args)
+    DelayMethod.parse(args.delay_method)
     base = resolve_base(args.base, args.base_param, None if args.ovf is None else CosineOVF(*args.ovf))
     arrangement = (parse_arrangement(args.arrangement) if args.arrangement is not None
                    else Arrangement.uniform(4 if args.N is None else args.N))
-    model = PlatoonModel(args.model, base=base, p=args.p, delay=args.delay[0],
+    if args.ring_vehicles is not None and args.ring_vehicles % arrangement.size:
+        raise UsageError(f"--ring-vehicles {args.ring_vehicles} is not a multiple of the cell size "
+                         f"{arrangement.size} (arrangement {arrangement.label})")
+    plot_path = _plot_path(args, arrangement)
+    model = PlatoonModel(args.model, base=base, p=0.3 if args.p is None else args.p, delay=args.delay[0],
                          delay_bwd=args.delay_bwd, delay_target=args.delay_target,
                          reaction_delay=args.reaction_delay)
     h = _headways(args, base)
+    _check_size(args, arrangement, h.size)
+    validate_law(base, h)
     t0 = time.perf_counter()
     progress = None
     if not args.quiet:
@@ -262,19 +334,20 @@ def run(argv: Sequence[str] | None = None) -> int:
             print("Wilson & Ward (identical undelayed vehicles):", crit["wilson_ward_condition"])
             print()
         sys.stdout.write(_table(sm))
-    if not args.no_plot:
-        path = args.plot or f"stabmap_{args.model}_{arrangement.label.replace(',', '-')}.png"
-        ext = os.path.splitext(path)[1].lower()
-        if ext not in (".png", ".pdf", ".svg"):
-            raise UsageError(f"--plot {path!r}: expected a .png, .pdf or .svg file name")
+    if plot_path is not None:
         import matplotlib
 
         matplotlib.use("Agg")
+        from .io import atomic_output
         from .plot import plot_stability_map
 
         ax = plot_stability_map(sm)
-        ax.figure.savefig(path, dpi=200)
-        print(f"{PROG}: figure written to {os.path.abspath(path)}", file=sys.stderr if args.format != "table" else sys.stdout)
+        with atomic_output(plot_path) as tmp:
+            ax.figure.savefig(tmp, dpi=200, format=os.path.splitext(plot_path)[1][1:].lower())
+        print(f"{PROG}: figure written to {os.path.abspath(plot_path)}", file=sys.stderr if args.format != "table" else sys.stdout)
+    if not sm.certified:
+        print(f"{PROG}: warning: some stable sets could not be certified (exit status 3)", file=sys.stderr)
+        return 3
     return 0
 
 

@@ -17,7 +17,11 @@ from functools import lru_cache
 import numpy as np
 import sympy as sp
 
-__all__ = ["DelayMethod"]
+__all__ = ["DelayMethod", "MAX_PADE_ORDER"]
+
+#: Highest Pade order: the coefficients of [K/K] span ``(2K)!/K!`` and swamp double precision
+#: well before K = 20.
+MAX_PADE_ORDER = 20
 
 
 @lru_cache(maxsize=256)
@@ -52,8 +56,9 @@ class DelayMethod:
     def __post_init__(self) -> None:
         if self.kind not in ("exact", "pade", "taylor"):
             raise ValueError(f"unknown delay method {self.kind!r}: expected exact, pade:K or taylor")
-        if self.kind == "pade" and not (isinstance(self.order, int) and self.order >= 1):
-            raise ValueError(f"Pade order K must be an integer >= 1, got {self.order!r}")
+        if self.kind == "pade" and not (isinstance(self.order, int) and 1 <= self.order <= MAX_PADE_ORDER):
+            raise ValueError(f"Pade order K must be an integer from 1 to {MAX_PADE_ORDER}, got {self.order!r} "
+                             f"(higher orders lose all accuracy in double precision)")
 
     @classmethod
     def parse(cls, spec: "str | DelayMethod") -> "DelayMethod":
@@ -65,7 +70,8 @@ class DelayMethod:
             return cls(text)
         m = re.fullmatch(r"pade:(-?\d+)", text)
         if not m:
-            raise ValueError(f"unknown delay method {spec!r}: expected exact, pade:K (K >= 1) or taylor")
+            raise ValueError(f"unknown delay method {spec!r}: expected exact, pade:K (1 <= K <= "
+                             f"{MAX_PADE_ORDER}) or taylor")
         return cls("pade", int(m.group(1)))
 
     @property

@@ -35,6 +35,8 @@ class StabilityPoint:
     ``slope`` is ``V'(h)`` (``None`` for a law without an OVF); ``theorem`` the paper's printed
     critical ``a``, ``longwave`` the derived one, ``wilson_ward`` that of the Wilson & Ward
     test for strings of identical undelayed vehicles (HDV-only cells, continuum).
+    ``certified`` says whether independent root counts confirmed ``stable_a``
+    (:attr:`.StableSet.certified`; for the continuum, on the grid of mode angles).
     """
 
     h: float
@@ -44,6 +46,7 @@ class StabilityPoint:
     longwave: float | None
     unstable_at_a_max: int = 0
     wilson_ward: float | None = None
+    certified: bool = True
 
     @property
     def critical_a(self) -> float | None:
@@ -57,7 +60,8 @@ class StabilityPoint:
         return {"h": self.h, "V_prime": self.slope,
                 "stable_a": [[lo, hi] for lo, hi in self.stable_a],
                 "theorem": self.theorem, "longwave": self.longwave,
-                "unstable_roots_at_a_max": self.unstable_at_a_max, "wilson_ward": self.wilson_ward}
+                "unstable_roots_at_a_max": self.unstable_at_a_max, "wilson_ward": self.wilson_ward,
+                "certified": self.certified}
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,11 @@ class StabilityMap:
     notes: list[str] = field(default_factory=list)
 
     @property
+    def certified(self) -> bool:
+        """Whether every point's stable set was certified by independent root counts."""
+        return all(pt.certified for c in self.curves for pt in c.points)
+
+    @property
     def domain(self) -> str:
         """``"continuum"`` or the ring's size, for reports."""
         return "continuum" if self.ring_vehicles is None else f"ring of {self.ring_vehicles} vehicles"
@@ -97,6 +106,9 @@ class StabilityMap:
         m = self.model
         return {
             "model": m.connection,
+            "version": _version(),
+            "scan": "a",
+            "certified": self.certified,
             "base": m.base.name,
             "arrangement": self.arrangement.label,
             "p": m.p if m.connection == "twoway" else None,
@@ -114,6 +126,15 @@ class StabilityMap:
     def to_json(self, **kw) -> str:
         """The :meth:`to_dict` data as JSON."""
         return json.dumps(self.to_dict(), **kw)
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("platoon-stability")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        return "unknown"
 
 
 def default_headways(model: PlatoonModel, points: int = 61) -> np.ndarray:
@@ -207,6 +228,8 @@ def stability_map(
     else:
         modes = continuum_modes(theta_points)
     h = default_headways(model) if headways is None else np.asarray(headways, dtype=float)
+    if h.ndim != 1 or h.size == 0 or not np.all(np.isfinite(h)):
+        raise ValueError(f"headways must be finite numbers in m, got {h.ravel()[~np.isfinite(h.ravel())][:1].tolist() or h.tolist()}")
     slopes = model.base.slope(h)
     if model.base.ovf is not None:
         bad = np.flatnonzero(~(slopes > 1e-9))  # V' = 0 up to rounding at h_s and h_f
@@ -251,8 +274,13 @@ def stability_map(
                 lw_crit = limit[-1][0]
             ww = wilson_ward_critical(m.base, float(h[k]), a_max) if hdv_string else None
             points.append(StabilityPoint(float(h[k]), float(slopes[k]) if has_slope else None,
-                                         intervals, th, lw_crit, st.unstable_at_a_max, ww))
+                                         intervals, th, lw_crit, st.unstable_at_a_max, ww, st.certified))
         curves.append(NeutralCurve(m.tau_f, m.tau_b, points))
+        uncertified = [pt.h for pt in points if not pt.certified]
+        if uncertified:
+            notes.append(f"delay {m.tau_f:g} s: the stable set at {len(uncertified)} of {len(points)} "
+                         f"headways (first h = {uncertified[0]:g} m) could not be certified by root "
+                         f"counts: treat it as unreliable (certified: false)")
         notes.extend(_disagreements(printed.label if printed else None, "printed", m, points, a_max,
                                     lambda pt: pt.theorem))
         notes.extend(_disagreements("derived long-wave criterion", "derived", m, points, a_max,
@@ -312,6 +340,9 @@ def _refine_envelope(solver: NeutralSolver, st: StableSet, intervals, modes, a_m
 
 def _longwave(model, arrangement, ring, method) -> LongWaveCriterion | None:
     """The symbolic long-wave criterion where it is affordable (common point, small cell)."""
-    if not ring.common_point or arrangement.size > 12 or not has_symbolic_longwave(model.base):
+    # the symbolic expansion of mixed two-way or front cells can take minutes (simplification)
+    mixed_connected = not arrangement.is_uniform and model.connection in ("front", "twoway")
+    if (not ring.common_point or arrangement.size > 12 or mixed_connected
+            or not has_symbolic_longwave(model.base)):
         return None  # the numeric expansion serves
     return LongWaveCriterion(model, arrangement, method if method.kind == "taylor" else "exact")

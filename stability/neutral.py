@@ -1,30 +1,44 @@
 """Neutral stability: every interval of the sensitivity ``a`` in ``(0, a_max]`` where a ring is stable.
 
 The method is D-subdivision (the D-partition of Neimark) over each Fourier mode, with nothing
-assumed about monotonicity:
+assumed about monotonicity, and an independent certificate of every answer:
 
 1. **Crossings.** A root crosses the imaginary axis at ``lambda = i omega`` for a real ``a``
    exactly when one of the roots ``a_j(omega)`` of ``det P(i omega; a) = 0`` is real: a
    polynomial of degree ``n`` in ``a`` when the base law's partials are affine in ``a`` (OVM,
    FVDM), of degree ``n d`` in ``sigma = a^(1/k)`` when they are polynomials of degree ``d`` in
    ``sigma`` (the IDM: ``k = d = 2``; :attr:`~stability.base.CarFollowingModel.sensitivity_form`),
-   where the scan runs in ``sigma``. On a
-   grid of ``omega`` covering every possible crossing frequency, sign changes of
-   ``prod_j sign(Im a_j(omega))`` (a symmetric, hence branch-order-free, function) locate the
-   crossings; each is then refined by a 2-D Newton iteration on ``det P(i omega; a) = 0`` in
-   ``(omega, a)``, and its direction ``sign Re(d lambda / d a)`` is taken from the same
-   derivatives.
-2. **Anchor.** The number of roots in the closed right half-plane at ``a = a_max`` is counted by
-   the argument principle along the boundary of a half-disk that provably contains them all
-   (on ``Re lambda >= 0`` every delay factor has modulus ``<= 1``, so ``P(lambda)`` is
-   diagonally dominant beyond a radius ``R`` computed from the model's coefficients).
-3. **Intervals.** Walking down from ``a_max`` through the crossings, each crossing changes the
-   count by its direction (twice for real modes, whose roots come in conjugate pairs); the ring
-   is stable where the count is zero in every mode.
-
-In the common-point case (delays on whole headways) the roots ``a_j(omega)`` come from the
-eigenvalues of the coupling matrix ``K(i omega, theta)``, which depend on neither ``h`` nor ``a``:
-they are computed once per mode and reused for every headway.
+   where the scan runs in ``sigma``. In the common-point case ``det P = prod_j F_j`` with one
+   factor per eigenvalue ``kappa_j`` of the coupling matrix ``K(i omega, theta)`` (which depends
+   on neither ``h`` nor ``a``, so it is computed once per mode for every headway).
+2. **Where crossings can be.** Every crossing with ``a <= a_max`` has ``|omega| <= R``, the
+   radius beyond which ``P`` is diagonally dominant on ``Re lambda >= 0`` (every delay factor
+   has modulus ``<= 1`` there). Towards ``omega = 0`` the branch factors are polynomials in
+   ``lambda`` up to delay factors that vary on the scale ``1/tau``: below a thousandth of the
+   smallest nonzero zero of the factors (of their ``a``-free and ``a``-proportional parts) and
+   of ``1/tau``, every factor's phase is constant to about ``1e-3`` rad, so no branch can turn
+   real there. That frequency is set by the problem itself (``V'``, the mode angle, the
+   delays), never by ``a_max``: the set of crossings found does not depend on ``a_max``.
+3. **Resolution.** Between those ends the frequencies are a geometric grid (4 %) merged with a
+   uniform one fine for the delays (``0.05/tau``). A zero of a factor close to the imaginary
+   axis (a resonance of a long wave, whose distance to the axis scales like ``theta^2 V'``)
+   turns that factor's phase by nearly ``pi`` within twice its distance; wherever the phases
+   of the products of the factors' ends turn by more than ``pi/8`` between grid points, the
+   interval is subdivided until they do not. The sign of ``Im a_j`` is then followed branch by
+   branch (eigenvalues continued along the grid), so two branches turning real between the
+   same points are both seen; repeated branches (identical platoons in a cell) cross together
+   and count with their multiplicity. Each sign change is refined by a 2-D Newton iteration on
+   ``det P(i omega; a) = 0`` in ``(omega, a)``, and its direction ``sign Re(d lambda / d a)`` is
+   taken from the same derivatives.
+4. **Anchor.** The number of roots in the closed right half-plane at ``a = a_max`` is counted by
+   the argument principle along the boundary of the half-disk of radius ``R``.
+5. **Intervals.** Walking down from ``a_max`` through the crossings, each crossing changes the
+   count by its direction; the ring is stable where the count is zero in every mode.
+6. **Certificate.** The count the walk predicts is checked by independent argument-principle
+   counts, per mode, just inside and just outside every reported end (and near the bottom of an
+   interval that starts at 0, or across the segments when nothing is stable). On disagreement
+   the headway is solved again on finer grids; what still disagrees is returned with
+   ``certified=False``, never as if it were right.
 """
 
 from __future__ import annotations
@@ -96,7 +110,8 @@ class StableSet:
 
 
 def _wrap(x):
-    return (x + np.pi) % (2 * np.pi) - np.pi
+    """Phase differences to ``[-pi, pi]``."""
+    return x - 2 * np.pi * np.rint(x / (2 * np.pi))
 
 
 class NeutralSolver:
@@ -112,8 +127,11 @@ class NeutralSolver:
     method : DelayMethod or str
         Delay treatment, ``"exact"`` (default), ``"pade:K"`` or ``"taylor"``.
     omega_step : float, optional
-        Frequency grid spacing for crossing detection (default: ``R/400`` and at most
-        ``0.05 / tau_max``).
+        Uniform part of the frequency grid of the crossing search (default: ``R/200`` and at
+        most ``0.05 / tau_max``).
+    certify : bool
+        Check every stable set by independent root counts (default). Without it, every
+        result has ``certified=False``: nothing vouches for it.
 
     Examples
     --------
@@ -127,7 +145,8 @@ class NeutralSolver:
     """
 
     def __init__(self, ring: LinearRing, modes, a_max: float,
-                 method: DelayMethod | str = "exact", omega_step: float | None = None) -> None:
+                 method: DelayMethod | str = "exact", omega_step: float | None = None,
+                 certify: bool = True) -> None:
         if not (np.isfinite(a_max) and a_max > 0):
             raise ValueError(f"a_max must be > 0, got {a_max}")
         self.ring = ring
@@ -150,6 +169,8 @@ class NeutralSolver:
         #: the scan variable sigma = a^(1/k) and its upper end
         self._s_max = self.a_max ** (1.0 / self._k)
         self.omega_step = omega_step
+        self._kappa_memo: dict = {}
+        self.certify = bool(certify)
         self._real_mode = np.isclose(self.modes, 0.0) | np.isclose(self.modes, np.pi)
         self._tau = max(ring.lags) + ring.reaction_delay
 
@@ -201,7 +222,11 @@ class NeutralSolver:
         else:
             vals = np.stack([np.array([self.ring.partial_values(x, s ** self._k) for x in h]) for s in nodes])
         coef = np.linalg.solve(np.vander(nodes, increasing=True), vals.reshape(nodes.size, -1))
-        return np.moveaxis(coef.reshape(vals.shape), 0, -1)
+        coef = np.moveaxis(coef.reshape(vals.shape), 0, -1)
+        # the interpolation leaves rounding (~1e-16) where a coefficient is exactly 0, e.g. the
+        # a-free part of the OVM's partials; left in, it makes spurious crossings at a ~ 1e-16
+        scale = np.abs(coef).max(axis=-1, keepdims=True)
+        return np.where(np.abs(coef) > 1e-12 * scale, coef, 0.0)
 
     def _at(self, C: np.ndarray, s) -> np.ndarray:
         """Partials at ``sigma = s``: a scalar, or one value per row of ``C`` (candidates)."""
@@ -211,7 +236,16 @@ class NeutralSolver:
 
     # -- per-mode factors ------------------------------------------------------------------------
     def _kappa(self, theta: float, lam: np.ndarray) -> np.ndarray:
-        return np.linalg.eigvals(self.ring.coupling_matrix(lam, theta, self.method))
+        """Eigenvalues of ``K(lam, theta)``; those along a counting path are kept, since every
+        certification pass walks the same path of each mode again."""
+        if np.ndim(theta) or lam.size < 64:
+            return np.linalg.eigvals(self.ring.coupling_matrix(lam, theta, self.method))
+        key = (float(theta), lam.tobytes())
+        if key not in self._kappa_memo:
+            if len(self._kappa_memo) > 256:
+                self._kappa_memo.clear()
+            self._kappa_memo[key] = np.linalg.eigvals(self.ring.coupling_matrix(lam, theta, self.method))
+        return self._kappa_memo[key]
 
     def _factors(self, lam, kappa, c0, c1):
         """Fast path: ``F_j = num_j - a den_j`` at points ``lam`` (``c0``, ``c1`` given per
@@ -276,7 +310,7 @@ class NeutralSolver:
         _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
         h, C = h_all[first], C[first]
         sets = self._solve_certified(h, C, fine=0, progress=progress)
-        retry = [i for i, s in enumerate(sets) if not s.certified]
+        retry = [i for i, s in enumerate(sets) if not s.certified] if self.certify else []
         for level in (1, 2):  # finer frequency grids for what could not be certified
             if not retry:
                 break
@@ -308,6 +342,8 @@ class NeutralSolver:
             # a complex mode's crossing has its twin in mode -theta; a real mode's, at -omega
             crossings[hi].append(Crossing(s_ ** self._k, float(self.modes[mi]), om, 2 * d))
         sets = [self._intervals(h[i], crossings[i], int(anchor[i])) for i in range(H)]
+        if not self.certify:
+            return [dataclasses.replace(st, certified=False) for st in sets]
         return self._certify(sets, h, C, R, resolved)
 
     def _weight(self, mi: int) -> int:
@@ -318,15 +354,17 @@ class NeutralSolver:
 
     def _certify(self, sets, h, C, R, resolved) -> list[StableSet]:
         """Count roots (argument principle, every mode) at points just inside and just outside
-        every reported end and inside every interval; a count that differs from the one the
-        crossings predict leaves the headway uncertified."""
+        every reported end (relative ``1e-6``; near the bottom of an interval that starts at 0),
+        and at the middles of the segments when nothing is stable; a count that differs from
+        the one the crossings predict leaves the headway uncertified."""
         eps = 1e-6
         rows, sig, expect = [], [], []
         for i, st in enumerate(sets):
             pts = []
             for lo, hi in st.intervals:
-                top = self.a_max if hi is None else hi
-                pts.append(0.5 * (lo + top))
+                if lo == 0:  # no end to check below: near the bottom, and in between
+                    top = self.a_max if hi is None else hi
+                    pts += [1e-6 * top, 1e-3 * top]
                 if lo > 0:
                     pts += [lo * (1 + eps), lo * (1 - eps)]
                 if hi is not None:
@@ -388,12 +426,12 @@ class NeutralSolver:
     def _omega_grid(self, R: float, real: bool, w_lo: float, fine: int = 0) -> np.ndarray:
         """Frequencies in ``[w_lo, R]`` (and their negatives for a complex mode).
 
-        Geometric (2 % spacing, finer on retries) from ``w_lo`` (:meth:`_low_frequency`) to the
+        Geometric (4 % spacing, finer on retries) from ``w_lo`` (:meth:`_low_frequency`) to the
         bound ``R`` of every crossing frequency, merged with a uniform grid fine enough for the
         delay factors; ``omega = 0`` (the translation root) is never a grid point. Where the
         factors still turn fast between points the scan subdivides (:meth:`_scan`).
         """
-        ratio = 1.02 ** (0.25 ** fine)
+        ratio = 1.04 ** (0.25 ** fine)
         w_lo = min(w_lo, 1e-3 * R) * 1e-3 ** fine
         geo = np.geomspace(w_lo, R, int(np.ceil(np.log(R / w_lo) / np.log(ratio))) + 1)
         step = self.omega_step or min(R / 200, 0.05 / self._tau if self._tau > 0 else np.inf)
@@ -618,12 +656,14 @@ class NeutralSolver:
         # fast-turning segments are subdivided by _phase_change, but a step must never turn by
         # a full 2 pi unseen: the phase turns by about n pi along the axis and 2 n pi along the
         # arc, so the sampling grows with n; and the roots cluster at the problem's own
-        # frequency scales, so the axis is sampled geometrically (5 %) down to its low frequency.
+        # frequency scales, so the axis is sampled geometrically (10 %, finer for large cells) down to its
+        # low frequency.
         n = self.ring.n
         m = max(96, 8 * n)
         w0 = min(w_lo, 1e-7 * R)
+        ratio = 1 + min(0.1, 0.5 / n)
         axis = np.union1d(np.linspace(0, R, m + 1)[1:],
-                          np.geomspace(w0, R, int(np.ceil(np.log(R / w0) / np.log(1.05))) + 1))
+                          np.geomspace(w0, R, int(np.ceil(np.log(R / w0) / np.log(ratio))) + 1))
         axis = axis if real else np.concatenate((-axis[::-1], axis))
         phi = np.linspace(np.pi / 2, 0.0 if real else -np.pi / 2, max(65, 16 * n + 1))
         path = np.concatenate((1j * axis, R * np.exp(1j * phi)))

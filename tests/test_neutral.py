@@ -131,3 +131,95 @@ def test_bad_inputs():
         NeutralSolver(ring, ring_modes(10), -1.0)
     with pytest.raises(ValueError, match="modes"):
         NeutralSolver(ring, [4.0], 1.0)
+
+
+# -- completeness and certification (issue 9) ---------------------------------------------------
+
+def _full_growth(model, arr, M, h):
+    from reference import FullSystem
+
+    return FullSystem(model, arr, M, h).growth_rate
+
+
+@pytest.mark.parametrize("a_max", [5.0, 1000.0, 3000.0, 1e4])
+def test_boundary_does_not_depend_on_a_max(a_max):
+    """Two-way N = 4 on 120 vehicles: the crossing search's grid no longer scales with a_max;
+    the boundary separates growth and decay of the full unreduced 240 x 240 system."""
+    model, arr = PlatoonModel("twoway"), Arrangement.uniform(4)
+    s = solve(model, arr, 120, 22.0, a_max=a_max)
+    assert s.certified and len(s.intervals) == 1 and s.intervals[0][1] is None
+    lo = s.intervals[0][0]
+    growth = _full_growth(model, arr, 120, 22.0)
+    assert growth(lo * (1 - 1e-5)) > 0 > growth(lo * (1 + 1e-5))
+    for a in np.geomspace(lo * 1.01, a_max, 5):
+        assert growth(a) < 0
+
+
+@pytest.mark.parametrize("connection, cell, M, h", [
+    ("none", "2", 120, 22.0),        # the ring's longest wave was missed at the defaults
+    ("none", "5,5", 20, 9.699),      # repeated branches (identical platoons) cross together
+    ("front", "6,3,4", 52, 25.52),   # two branches crossing between the same grid points
+    ("twoway", "4,2", 24, 22.0),     # mixed two-way cells used to hang (symbolic long-wave)
+    ("none", "1", 120, 7.001),       # V' ~ 1e-4 near the end of the headway range
+    ("none", "1", 120, 7.000001),    # V' ~ 1e-7
+])
+def test_reported_boundaries_against_full_system(connection, cell, M, h):
+    model, arr = PlatoonModel(connection), parse_arrangement(cell)
+    s = solve(model, arr, M, h, a_max=5.0)
+    assert s.certified
+    growth = _full_growth(model, arr, M, h)
+    ends = [x for iv in s.intervals for x in iv if x not in (0.0, None)]
+    assert ends
+    for e in ends:
+        assert growth(e * (1 - 1e-5)) * growth(e * (1 + 1e-5)) < 0
+    assert growth(0.5 * (s.intervals[-1][0] + 5.0)) < 0
+
+
+def test_ovm_ring_edge_of_headway_range_closed_form():
+    """V'(h) ~ 1e-7: the boundary 2 V' cos^2(pi/M) is found, scaled with V', not with a_max."""
+    V = CosineOVF()
+    for h in (7.000001, 7.001, 36.999):
+        s = solve(PlatoonModel("ovm"), Arrangement.uniform(1), 120, h, a_max=1e4)
+        expected = 2 * float(V.derivative(h)) * np.cos(np.pi / 120) ** 2
+        assert s.certified and s.critical_a == pytest.approx(expected, rel=1e-9)
+
+
+def test_unstable_roots_at_a_max_counts_both_twin_modes():
+    """The count is over the ring's every mode: theta and -theta (conjugate roots) both."""
+    model, arr = PlatoonModel("none"), Arrangement.uniform(3)
+    ring = LinearRing(model, arr)
+    a_max = 0.5   # below Theorem 1's boundary at h = 22: unstable
+    s = NeutralSolver(ring, ring_modes(10), a_max).solve([22.0])[0]
+    full = np.linalg.eigvals(__import__("reference").full_jacobian(model, arr, 30, 22.0, a_max))
+    full = np.delete(full, np.argmin(np.abs(full)))
+    assert s.unstable_at_a_max == int(np.sum(full.real > 1e-9)) > 0
+
+
+def test_a_missed_crossing_is_reported_uncertified(monkeypatch):
+    """Certification is independent of the crossing search: with crossings withheld from one
+    mode, the counts disagree and the point is marked uncertified (never silently wrong)."""
+    model, arr = PlatoonModel("none"), Arrangement.uniform(2)
+    ring = LinearRing(model, arr)
+    solver = NeutralSolver(ring, ring_modes(60), 5.0)
+    scan = solver._scan
+
+    def drop_mode_one(mi, *args):
+        out = scan(mi, *args)
+        return tuple(x[:0] for x in out) if mi == 1 else out
+
+    monkeypatch.setattr(solver, "_scan", drop_mode_one)
+    s = solver.solve([22.0])[0]
+    assert not s.certified
+
+
+def test_stabmap_exit_status_3_when_uncertified(monkeypatch, capsys):
+    import json
+
+    from stability import cli
+
+    monkeypatch.setattr(NeutralSolver, "_scan", lambda self, mi, *a: tuple(np.zeros(0) for _ in range(5)))
+    code = cli.main(["--model", "none", "--N", "2", "--h", "22", "--ring-vehicles", "120",
+                     "--format", "json", "--no-plot", "--quiet"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 3
+    assert out["certified"] is False and out["curves"][0]["points"][0]["certified"] is False
