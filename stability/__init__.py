@@ -7,7 +7,7 @@ from .delays import DelayMethod
 from .equilibrium import Equilibrium, equilibrium
 from .linear import Couplings, DelaySystem, LinearRing
 from .maps import StabilityMap, stability_map
-from .models import fvdm, idm, load_model, model_from_expression
+from .models import fvdm, idm, load_model, model_from_expression, validate_law
 from .neutral import NeutralSolver, StableSet
 from .ovf import CosineOVF, OptimalVelocity, TanhOVF
 from .platoon import CONNECTIONS, PlatoonModel, Term, VehicleLaw
@@ -24,7 +24,7 @@ __all__ = [
     "Equilibrium", "equilibrium",
     "Couplings", "DelaySystem", "LinearRing",
     "StabilityMap", "stability_map",
-    "fvdm", "idm", "load_model", "model_from_expression",
+    "fvdm", "idm", "load_model", "model_from_expression", "validate_law",
     "NeutralSolver", "StableSet",
     "CosineOVF", "OptimalVelocity", "TanhOVF",
     "CONNECTIONS", "PlatoonModel", "Term", "VehicleLaw",

@@ -1,10 +1,10 @@
 """Compiled inner loops of the neutral-stability scan (numba).
 
-Both loops evaluate the factors ``F_j = num_j - a den_j`` of ``det P = prod_j F_j`` in the
+The loops evaluate the factors ``F_j = num_j - a den_j`` of ``det P = prod_j F_j`` in the
 common-point case, with ``num_j = lambda^2 - D_r [c0_v lambda + (c0_h + c0_dv lambda) kappa_j]``
 and ``den_j = D_r [c1_v lambda + (c1_h + c1_dv lambda) kappa_j]`` (partials ``c0 + a c1``).
-Phases are taken of the products, renormalised as they grow, so one ``atan2`` serves all
-``n`` factors: only phase differences modulo ``2 pi`` are ever used.
+The scan needs only the phases of products of factors (one ``atan2`` for all ``n``); the root
+count follows every factor's own phase, so that no full turn can hide in a product.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["branch_scan", "match_branches", "phase_sum"]
+__all__ = ["branch_scan", "match_branches", "phase_steps"]
 
 
 @njit(parallel=True, cache=True)
@@ -77,19 +77,40 @@ def match_branches(values):  # pragma: no cover - compiled
 
 
 @njit(parallel=True, cache=True)
-def phase_sum(lam, Dr, kappa, pv):  # pragma: no cover - compiled
-    """``sum_j arg F_j`` (modulo ``2 pi``) with partials ``pv[i] = (f_h, f_dv, f_v)`` of row ``i``
-    along ``lam``, shape ``(H, G)``."""
+def phase_steps(lam, Dr, kappa, pv):  # pragma: no cover - compiled
+    """Per segment of the path ``lam``: the change of ``sum_j arg F_j`` (shape ``(H, G-1)``),
+    whether some factor turns there by more than ``pi/4`` (then the step is not trusted), and
+    ``arg prod_j F_j`` at the first point (shape ``(H,)``).
+
+    Factor by factor, a repeated zero near the path cannot hide a full turn of the product;
+    three factors' changes of at most ``pi/4`` each are summed through one ``atan2``.
+    """
     H, G, n = pv.shape[0], lam.shape[0], kappa.shape[1]
-    out = np.empty((H, G))
+    steps = np.zeros((H, G - 1))
+    flag = np.zeros((H, G - 1), dtype=np.bool_)
+    first = np.empty(H)
     for i in prange(H):
         fh, fdv, fv = pv[i, 0], pv[i, 1], pv[i, 2]
-        for g in range(G):
+        prev = np.empty(n, dtype=np.complex128)
+        acc = 1.0 + 0j
+        for j in range(n):
+            prev[j] = lam[0] * lam[0] - Dr[0] * (fv * lam[0] + (fh + fdv * lam[0]) * kappa[0, j])
+            acc *= prev[j] / (abs(prev[j]) + 1e-300)
+        first[i] = math.atan2(acc.imag, acc.real)
+        for g in range(1, G):
             L = lam[g]
-            acc = 1.0 + 0j
+            s = 0.0
+            grp = 1.0 + 0j
             for j in range(n):
-                acc *= L * L - Dr[g] * (fv * L + (fh + fdv * L) * kappa[g, j])
-                if j % 8 == 7:
-                    acc /= abs(acc) + 1e-300
-            out[i, g] = math.atan2(acc.imag, acc.real)
-    return out
+                F = L * L - Dr[g] * (fv * L + (fh + fdv * L) * kappa[g, j])
+                r = F * prev[j].conjugate()
+                # turned by more than pi/4: Re r < cos(pi/4) |r|, without a square root
+                if r.real < 0.0 or r.real * r.real < 0.5 * (r.real * r.real + r.imag * r.imag):
+                    flag[i, g - 1] = True
+                grp *= r  # three factors' |F|^2 stay far inside the double range
+                if j % 3 == 2 or j == n - 1:
+                    s += math.atan2(grp.imag, grp.real)
+                    grp = 1.0 + 0j
+                prev[j] = F
+            steps[i, g - 1] = s
+    return steps, flag, first

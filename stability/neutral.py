@@ -50,7 +50,7 @@ import dataclasses
 import numpy as np
 
 from .delays import DelayMethod
-from ._kernels import branch_scan, match_branches, phase_sum
+from ._kernels import branch_scan, match_branches, phase_steps
 from .linear import LinearRing
 from .roots import matrix_polynomial_roots
 
@@ -652,32 +652,40 @@ class NeutralSolver:
         The path runs up the imaginary axis and back along the arc ``|lambda| = R`` in the right
         half-plane: a clockwise loop, so the count is minus its winding number. For a real mode
         only the upper half is walked; by conjugate symmetry the lower half adds as much.
+        ``-1`` marks a row whose count did not resolve.
         """
-        # fast-turning segments are subdivided by _phase_change, but a step must never turn by
-        # a full 2 pi unseen: the phase turns by about n pi along the axis and 2 n pi along the
-        # arc, so the sampling grows with n; and the roots cluster at the problem's own
-        # frequency scales, so the axis is sampled geometrically (10 %, finer for large cells) down to its
-        # low frequency.
-        n = self.ring.n
-        m = max(96, 8 * n)
-        w0 = min(w_lo, 1e-7 * R)
-        ratio = 1 + min(0.1, 0.5 / n)
-        axis = np.union1d(np.linspace(0, R, m + 1)[1:],
-                          np.geomspace(w0, R, int(np.ceil(np.log(R / w0) / np.log(ratio))) + 1))
-        axis = axis if real else np.concatenate((-axis[::-1], axis))
-        phi = np.linspace(np.pi / 2, 0.0 if real else -np.pi / 2, max(65, 16 * n + 1))
-        path = np.concatenate((1j * axis, R * np.exp(1j * phi)))
-        if not real:
-            path = np.append(path, path[0])
-        total = self._phase_change(theta, path, pv)
+        path = self._count_path(real, R, w_lo)
+        total, start = self._phase_change(theta, path, pv)
         if real:  # the path starts a hair above 0, where the function is real: add that bit
-            start = self._phase(theta, path[:2], pv)[:, 0]
             total = total + (start - np.pi * np.round(start / np.pi))
         winding = (2 if real else 1) * total / (2 * np.pi)
         fin = np.isfinite(winding)
         count = np.where(fin, np.rint(np.where(fin, -winding, 0.0)), -1).astype(int)
         count[fin & (np.abs(winding + count) > 0.1)] = -1  # unresolved
         return count
+
+    def _count_path(self, real, R, w_lo) -> np.ndarray:
+        """The counting contour: a uniform and a geometric grid on the imaginary axis (down to
+        the problem's own low frequency, where roots of long waves cluster), and the arc.
+
+        Where a factor's phase (a determinant's, off the common-point case) turns by more than
+        ``pi/4`` between points, :meth:`_phase_change` subdivides; the base sampling only has to
+        keep the determinant's phase, which turns by about ``n pi`` along the axis and ``2 n pi``
+        along the arc, from turning by a full ``2 pi`` unseen in the generic case.
+        """
+        n = self.ring.n
+        factorwise = self._fast
+        m = max(64, 4 * n) if factorwise else max(96, 8 * n)
+        w0 = min(w_lo, 1e-7 * R)
+        ratio = 1.25 if factorwise else 1 + min(0.1, 0.5 / n)
+        top = 2 * R / m if factorwise else R
+        axis = np.union1d(np.linspace(0, R, m + 1)[1:],
+                          np.geomspace(w0, top, int(np.ceil(np.log(top / w0) / np.log(ratio))) + 1))
+        axis = axis if real else np.concatenate((-axis[::-1], axis))
+        arc = max(33, 4 * n + 1) if factorwise else max(65, 16 * n + 1)
+        phi = np.linspace(np.pi / 2, 0.0 if real else -np.pi / 2, arc)
+        path = np.concatenate((1j * axis, R * np.exp(1j * phi)))
+        return path if real else np.append(path, path[0])
 
     def _count_polynomial(self, theta, C, s) -> np.ndarray:
         """Roots with ``Re lambda > 0`` per row from the eigenvalues of the matrix polynomial
@@ -692,57 +700,95 @@ class NeutralSolver:
             out[i] = int(np.sum(r.real > 0))
         return out
 
-    def _phase_change(self, theta, path, pv) -> np.ndarray:
-        """Continuous change of ``arg det P`` along ``path`` for every row of partials ``pv``.
+    def _phase_change(self, theta, path, pv) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous change of ``arg det P`` along ``path`` for every row of partials ``pv``, and
+        its value (modulo ``2 pi``) at the start; ``nan`` where it did not resolve.
 
-        Segments over which the phase turns by more than ``pi/4`` (a root close to the path)
-        are subdivided, recursively, until every step is resolved.
+        Segments over which a factor's phase turns by more than ``pi/4`` (a root close to the
+        path) are subdivided, recursively, until every step is resolved. At ``theta = 0`` the
+        translation root is deflated: the phase is that of ``det P / lambda``.
         """
-        steps = _wrap(np.diff(self._phase(theta, path, pv), axis=-1))
-        total = steps.sum(axis=-1)
-        hi, k = np.nonzero(np.abs(steps) > np.pi / 4)
+        if not self._fast:
+            phase = self._phase(theta, path, pv)
+            steps = _wrap(np.diff(phase, axis=-1))
+            flag = np.abs(steps) > np.pi / 4
+            start = phase[:, 0]
+        else:
+            kappa = self._kappa_along(theta, path)
+            Dr = self.method.factor(path, self.ring.reaction_delay)
+            steps, flag, start = phase_steps(path, Dr, kappa, np.ascontiguousarray(pv[:, 0, :]))
+            if theta == 0.0:
+                steps = steps - _wrap(np.diff(np.angle(path)))[None, :]
+                start = start - np.angle(path[0])
+        total = np.where(flag, 0.0, steps).sum(axis=-1)
+        hi, k = np.nonzero(flag)
         z0, z1 = path[k], path[k + 1]
-        np.subtract.at(total, hi, steps[hi, k])
+        k0 = kappa[k] if self._fast else None
+        t = np.linspace(0.0, 1.0, 17)
         for _ in range(8):
             if hi.size == 0:
-                return total
-            t = np.linspace(0.0, 1.0, 17)
+                return total, start
             pts = z0[:, None] + t[None, :] * (z1 - z0)[:, None]
-            ph = self._phase_points(theta, pts.ravel(), np.repeat(hi, t.size), pv).reshape(pts.shape)
-            sub = _wrap(np.diff(ph, axis=-1))
-            bad = np.abs(sub) > np.pi / 4
+            if self._fast:
+                sub, bad, ksub = self._factor_steps(theta, pts, k0, pv[hi])
+            else:
+                ph = self._phase_points(theta, pts.ravel(), np.repeat(hi, t.size), pv).reshape(pts.shape)
+                sub = _wrap(np.diff(ph, axis=-1))
+                bad = np.abs(sub) > np.pi / 4
             np.add.at(total, hi, np.where(bad, 0.0, sub).sum(axis=-1))
             r, c = np.nonzero(bad)
             hi, z0, z1 = hi[r], pts[r, c], pts[r, c + 1]
+            if self._fast:
+                k0 = ksub[r, c]
         total[np.unique(hi)] = np.nan  # unresolved rows
-        return total
+        return total, start
+
+    def _kappa_along(self, theta, path) -> np.ndarray:
+        """Eigenvalues of ``K`` along a path, continued from point to point when ``K`` varies."""
+        kappa = self._kappa(theta, path)
+        if len(self.ring.lags) > 1:
+            key = ("matched", float(theta), path.tobytes())
+            if key not in self._kappa_memo:
+                self._kappa_memo[key] = match_branches(kappa[None])[0]
+            kappa = self._kappa_memo[key]
+        return kappa
+
+    def _factor_steps(self, theta, pts, k0, pv):
+        """Factor by factor, the phase steps along each row of points ``pts`` (shape ``(S, T)``)
+        that starts where the eigenvalues are ``k0`` (ordered as on the path): the steps summed
+        over factors, whether a factor turned by more than ``pi/4``, and the ordered eigenvalues."""
+        S, T = pts.shape
+        kappa = np.linalg.eigvals(self.ring.coupling_matrix(pts, theta, self.method))
+        if len(self.ring.lags) > 1:
+            kappa[:, 0] = k0
+            kappa = match_branches(kappa)
+        Dr = self.method.factor(pts, self.ring.reaction_delay)[..., None]
+        c = pv[:, 0, :]
+        L = pts[..., None]
+        F = L**2 - Dr * (c[:, None, None, 2] * L + (c[:, None, None, 0] + c[:, None, None, 1] * L) * kappa)
+        step = np.angle(F[:, 1:] * F[:, :-1].conj())
+        out = step.sum(axis=-1)
+        if theta == 0.0:
+            out = out - _wrap(np.diff(np.angle(pts), axis=-1))
+        return out, (np.abs(step) > np.pi / 4).any(axis=-1), kappa
 
     def _phase(self, theta, path, pv) -> np.ndarray:
-        """``arg det P`` (modulo ``2 pi``) with the partials ``pv`` of each row along ``path``,
-        shape ``(rows, len(path))``.
+        """``arg det P`` with the partials ``pv`` of each row along ``path``, shape
+        ``(rows, len(path))`` (generic path: the determinant of the mode matrix).
 
         At ``theta = 0`` the translation root is deflated: the phase is that of ``det P / lambda``.
         """
-        if self._fast:
-            kappa = self._kappa(theta, path)
-            Dr = self.method.factor(path, self.ring.reaction_delay)
-            phase = phase_sum(path, Dr, kappa, np.ascontiguousarray(pv[:, 0, :]))
-        else:
-            phase = np.empty((pv.shape[0], path.size))
-            for i in range(pv.shape[0]):
-                P = self.ring.mode_matrix(path, theta, 0.0, 0.0, self.method, partials=pv[i])
-                phase[i] = np.angle(np.linalg.det(P))
+        phase = np.empty((pv.shape[0], path.size))
+        for i in range(pv.shape[0]):
+            P = self.ring.mode_matrix(path, theta, 0.0, 0.0, self.method, partials=pv[i])
+            phase[i] = np.angle(np.linalg.det(P))
         return phase if theta != 0.0 else phase - np.angle(path)[None, :]
 
     def _phase_points(self, theta, lam, hi, pv) -> np.ndarray:
-        """``arg det P`` (deflated at ``theta = 0``) at points ``lam`` for rows ``hi``."""
-        if self._fast:
-            num, _ = self._factors(lam, self._kappa(theta, lam), pv[hi], pv[hi])
-            phase = np.angle(np.prod(num / (np.abs(num) + 1e-300), axis=-1))
-        else:
-            phase = np.array([np.angle(np.linalg.det(self.ring.mode_matrix(
-                lam[k:k + 1], theta, 0.0, 0.0, self.method, partials=pv[i])[0]))
-                for k, i in enumerate(hi)])
+        """``arg det P`` (deflated at ``theta = 0``) at points ``lam`` for rows ``hi`` (generic path)."""
+        phase = np.array([np.angle(np.linalg.det(self.ring.mode_matrix(
+            lam[k:k + 1], theta, 0.0, 0.0, self.method, partials=pv[i])[0]))
+            for k, i in enumerate(hi)])
         return phase if theta != 0.0 else phase - np.angle(lam)
 
     def crossing_at(self, h: float, theta: float, omega0: float, a0: float) -> tuple[float, float] | None:

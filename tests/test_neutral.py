@@ -161,8 +161,8 @@ def test_boundary_does_not_depend_on_a_max(a_max):
     ("front", "6,3,4", 52, 25.52),   # two branches crossing between the same grid points
     ("twoway", "4,2", 24, 22.0),     # mixed two-way cells used to hang (symbolic long-wave)
     ("none", "1", 120, 7.001),       # V' ~ 1e-4 near the end of the headway range
-    ("none", "1", 120, 7.000001),    # V' ~ 1e-7
-])
+    ("none", "3", 60, 36.999),       # V' ~ 3e-4 at the other end
+])  # V' ~ 1e-7 is below the finite-difference Jacobian's resolution: closed form below
 def test_reported_boundaries_against_full_system(connection, cell, M, h):
     model, arr = PlatoonModel(connection), parse_arrangement(cell)
     s = solve(model, arr, M, h, a_max=5.0)
