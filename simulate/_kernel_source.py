@@ -10,7 +10,7 @@ of the last ``K`` steps; step ``g`` lives in slot ``g % K``. A lag of ``n + frac
 ``(1 - frac) * s[g - n] + frac * s[g - n - 1]`` (linear interpolation between stored steps; exact
 when the lag is a whole number of steps). Every step: the delayed state of each distinct lag
 (row 0: the current state) -> observation (metrics, safety rule) and the car-following law for
-every vehicle -> the modified Euler update.
+every vehicle -> the modified Euler update. A state with a NaN or an infinity ends the run.
 """
 
 import math
@@ -72,8 +72,12 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
     last state). Term ``k`` of vehicle ``i`` (``t_start[i] <= k < t_start[i+1]``) reads vehicle
     ``t_other[k]`` (``+ t_wrap[k] L``) at lag ``t_ol[k]`` and itself at lag ``t_sl[k]`` (indices
     into the lag table ``lag_n, lag_f``), over ``t_gaps[k]`` signed gaps, with weight ``t_w[k]``.
-    ``counters`` = (braking onsets, collision onsets, last unsettled step); ``extremes`` = (min
-    speed, max speed, min headway)."""
+    ``counters`` = (braking onsets, collision onsets, last unsettled step, the step whose state
+    was not finite or -1); ``extremes`` = (min speed, max speed, min headway). A state with a
+    NaN or an infinity ends the run: it is not observed, nothing is advanced from it, and later
+    calls return at once."""
+    if counters[3] >= 0:
+        return
     M = hx.shape[1]
     nlag = lag_n.shape[0]
     inv2ab = 1.0 / (2.0 * abs(a_brake))
@@ -111,6 +115,16 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
             vlead[i] = DV[0, i + 1]
         hw[M - 1] = DX[0, 0] + L - DX[0, M - 1]
         vlead[M - 1] = DV[0, 0]
+        # a non-finite state ends the run: no later step means anything
+        finite = True
+        for i in range(M):
+            if not (math.isfinite(hw[i]) and math.isfinite(DV[0, i])):
+                finite = False
+                break
+        if not finite:
+            counters[3] = g
+            last_bad = g
+            break
         dmin = np.inf
         dmax = -np.inf
         vmin = extremes[0]

@@ -1,7 +1,25 @@
 """``ringsim``: run one ring-road experiment and print its summary.
 
-Thin layer: parse, call :func:`simulate.simulate`, print; every input error is one line on
-stderr and exit code 2.
+Thin layer: parse, check, call :func:`simulate.simulate`, write, print. Everything is checked
+before the run starts, and every problem is one line on stderr (:mod:`simulate.command`):
+
+* exit status 2, bad input: a value that is not a finite number (``--T nan``), out of range, or
+  inconsistent with another (``--N 1000`` with 120 vehicles); an option that would have no
+  effect (``--p`` without the two-way connection, communication delays without connected
+  platoons, ``--a-max`` with ``--no-cap``, ``--plot-format`` without ``--plot``, ``--N`` with
+  ``--arrangement``) or that the ``--scenario`` already sets; an initial state with overlapping
+  vehicles; an output path that is not a writable ``.npz`` file (or figure prefix); work beyond
+  the limits of :mod:`simulate.limits` (``--force`` runs it anyway); in ``--linear`` mode, a time
+  step beyond the explicit scheme's stability limit (:mod:`simulate.scheme`; ``--force`` runs
+  it anyway; with the nonlinear modifications on it is a warning line on stderr);
+* exit status 1: the run ended early because its state stopped being finite (the summary is
+  still printed, with ``"finite": false`` and ``nonfinite_time``, and the files are written);
+* exit status 130: Ctrl-C.
+
+Outputs are all or nothing (:func:`stability.io.atomic_outputs`): the ``--out`` file and the
+``--plot`` figures are written to temporary files beside their targets and renamed into place
+only once all of them are complete, so a failed or interrupted run leaves every target as it
+was (absent, or its previous content) and no temporary file.
 """
 
 from __future__ import annotations
@@ -10,14 +28,27 @@ import argparse
 import json
 import math
 import sys
+from dataclasses import replace
 from typing import Sequence
+
+from .command import (EXIT_FAILED, EXIT_OK, OneLineParser, finite_float, float_or_inf,
+                      run_command)
 
 __all__ = ["main", "build_parser", "config_from_args"]
 
+PROG = "ringsim"
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, exit code 2
-        self.exit(2, f"{self.prog}: error: {message}\n")
+#: Defaults of the options whose explicit use is checked (they are ``None`` when not given).
+DEFAULTS = {"model": "none", "N": 5, "p": 0.3, "delay": 0.0, "delay_target": "headway",
+            "reaction_delay": 0.0, "delay_noise_scale": 0.2, "delay_noise_hold": 0.0,
+            "a_max": 3.0, "a_brake": -8.0, "tau_safe": 4.0, "plot_every": 6, "plot_format": "png"}
+
+#: Options a ``--scenario`` sets (its model, arrangement and delays), with their flags.
+SCENARIO_SETS = (("model", "--model"), ("N", "--N"), ("arrangement", "--arrangement"),
+                 ("p", "--p"), ("delay", "--delay"), ("delay_bwd", "--delay-bwd"),
+                 ("delay_target", "--delay-target"), ("reaction_delay", "--reaction-delay"),
+                 ("delay_noise", "--delay-noise"), ("delay_noise_scale", "--delay-noise-scale"),
+                 ("delay_noise_hold", "--delay-noise-hold"))
 
 
 def _floats3(text: str) -> tuple[float, float, float]:
@@ -25,28 +56,36 @@ def _floats3(text: str) -> tuple[float, float, float]:
     if len(parts) != 3:
         raise argparse.ArgumentTypeError(f"expected h_s,h_f,v_f (three numbers), got {text!r}")
     try:
-        return tuple(float(p) for p in parts)  # type: ignore[return-value]
+        vals = tuple(float(p) for p in parts)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected three numbers, got {text!r}") from None
+    if not all(math.isfinite(x) for x in vals):
+        raise argparse.ArgumentTypeError(f"expected three finite numbers, got {text!r}")
+    return vals  # type: ignore[return-value]
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (defaults: the paper's Section 4)."""
     from stability import CONNECTIONS
 
-    p = _Parser(prog="ringsim", description="Ring-road simulation of multi-platoon car-following "
-                "models (defaults: the paper's Section 4 setup).")
+    from .plot import FIGURE_FORMATS
+
+    num = finite_float
+    p = OneLineParser(prog=PROG, description="Ring-road simulation of multi-platoon car-following "
+                      "models (defaults: the paper's Section 4 setup).",
+                      epilog="Exit status: 0 done; 1 the state became non-finite (summary printed); "
+                             "2 bad input or refused work; 130 interrupted.")
     g = p.add_argument_group("model")
-    g.add_argument("--model", choices=CONNECTIONS, default="none",
+    g.add_argument("--model", choices=CONNECTIONS, default=None,
                    help="connection between platoons (ovm: all HDVs) [none]")
-    g.add_argument("--N", type=int, default=5, help="platoon size (uniform platoons) [5]")
+    g.add_argument("--N", type=int, default=None, help="platoon size (uniform platoons) [5]")
     g.add_argument("--arrangement", help="cell of platoons, front to back, e.g. '6,1,1' or '6x15,1x30' "
-                   "(1 = HDV); overrides --N")
+                   "(1 = HDV); instead of --N")
     g.add_argument("--scenario", help="one of the paper's scenarios (see --list-scenarios); "
-                   "sets model, arrangement and delays")
+                   "sets model, arrangement and delays (those options cannot be given with it)")
     g.add_argument("--list-scenarios", action="store_true", help="list the paper's scenarios and exit")
-    g.add_argument("--a", type=float, default=0.6, help="sensitivity a, 1/s [0.6]")
-    g.add_argument("--p", type=float, default=0.3, help="smoothing factor p (two-way) [0.3]")
+    g.add_argument("--a", type=num, default=0.6, help="sensitivity a, 1/s [0.6]")
+    g.add_argument("--p", type=num, default=None, help="smoothing factor p (two-way only) [0.3]")
     g.add_argument("--base", default="ovm", metavar="{ovm,fvdm,idm,FILE}",
                    help="base car-following law: OVM, full velocity difference model, intelligent "
                         "driver model, or a model file (.toml or .py; see docs/own-model.md) [ovm]")
@@ -55,86 +94,123 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--ovf", type=_floats3, default=None, metavar="HS,HF,VF",
                    help="cosine OVF of the OVM/FVDM: h_s, h_f (m), v_f (m/s) [7,37,20]")
     g = p.add_argument_group("delays")
-    g.add_argument("--delay", type=float, default=None, help="forward communication delay tau_f, s [0]")
-    g.add_argument("--delay-bwd", type=float, default=None, help="backward delay tau_b, s [= --delay]")
-    g.add_argument("--delay-target", choices=("headway", "remote"), default="headway",
+    g.add_argument("--delay", type=num, default=None,
+                   help="forward communication delay tau_f, s (front/two-way only) [0]")
+    g.add_argument("--delay-bwd", type=num, default=None, help="backward delay tau_b, s (two-way only) [= --delay]")
+    g.add_argument("--delay-target", choices=("headway", "remote"), default=None,
                    help="delay the whole headway (paper) or the remote vehicle only [headway]")
-    g.add_argument("--reaction-delay", type=float, default=0.0, help="reaction time tau_r, s [0]")
+    g.add_argument("--reaction-delay", type=num, default=None, help="reaction time tau_r, s [0]")
     g.add_argument("--delay-noise", choices=("none", "uniform", "exponential"), default=None,
                    help="random part r_d of t_d = t0 + r_d [none]")
-    g.add_argument("--delay-noise-scale", type=float, default=0.2,
+    g.add_argument("--delay-noise-scale", type=num, default=None,
                    help="r_d ~ U(0, scale) or exponential with this mean, s [0.2]")
-    g.add_argument("--delay-noise-hold", type=float, default=0.0,
+    g.add_argument("--delay-noise-hold", type=float_or_inf, default=None,
                    help="seconds a draw is held (0: every step, inf: once per run) [0]")
     g = p.add_argument_group("ring and run")
     g.add_argument("--vehicles", type=int, default=120, help="vehicles on the ring [120]")
-    g.add_argument("--L", type=float, default=2640.0, help="ring length, m [2640]")
-    g.add_argument("--T", type=float, default=4000.0, help="duration, s [4000]")
-    g.add_argument("--dt", type=float, default=0.1, help="time step, s [0.1]")
+    g.add_argument("--L", type=num, default=2640.0, help="ring length, m [2640]")
+    g.add_argument("--T", type=num, default=4000.0, help="duration, s [4000]")
+    g.add_argument("--dt", type=num, default=0.1, help="time step, s [0.1]")
     g.add_argument("--seed", type=int, default=0, help="seed of the initial perturbation and delay noise [0]")
-    g.add_argument("--perturbation", type=float, default=2.5, help="position perturbation amplitude, m [2.5]")
-    g.add_argument("--speed-perturbation", type=float, default=2.5, help="speed perturbation amplitude, m/s [2.5]")
+    g.add_argument("--perturbation", type=num, default=2.5, help="position perturbation amplitude, m [2.5]")
+    g.add_argument("--speed-perturbation", type=num, default=2.5, help="speed perturbation amplitude, m/s [2.5]")
     g.add_argument("--mode", type=int, default=None, help="perturb along Fourier mode K instead of at random")
+    g.add_argument("--force", action="store_true",
+                   help="run work beyond the size limits (about 1e10 vehicle-steps or 4 GiB), or a "
+                        "--linear run with a time step beyond the scheme's stability limit")
     g = p.add_argument_group("nonlinear modifications")
-    g.add_argument("--a-max", type=float, default=3.0, help="maximum acceleration a_m, m/s^2 [3]")
-    g.add_argument("--a-brake", type=float, default=-8.0, help="emergency braking a_b, m/s^2 [-8]")
-    g.add_argument("--tau-safe", type=float, default=4.0, help="safety time headway of h_m, s [4]")
-    g.add_argument("--length", type=float, default=5.0, help="vehicle length l, m [5]")
+    g.add_argument("--a-max", type=num, default=None, help="maximum acceleration a_m, m/s^2 [3]")
+    g.add_argument("--a-brake", type=num, default=None, help="emergency braking a_b, m/s^2 [-8]")
+    g.add_argument("--tau-safe", type=num, default=None, help="safety time headway of h_m, s [4]")
+    g.add_argument("--length", type=num, default=5.0, help="vehicle length l, m [5]")
     g.add_argument("--no-cap", action="store_true", help="no maximum-acceleration cap")
     g.add_argument("--no-braking", action="store_true", help="no emergency braking")
     g.add_argument("--allow-negative-speed", action="store_true", help="do not clip speeds at 0")
     g.add_argument("--linear", action="store_true", help="all three modifications off")
     g = p.add_argument_group("output")
-    g.add_argument("--save-interval", type=float, default=1.0, help="seconds between stored frames [1]")
-    g.add_argument("--settle-tol", type=float, default=0.1, help="headway spread tolerance for 'settled', m [0.1]")
+    g.add_argument("--save-interval", type=num, default=1.0, help="seconds between stored frames [1]")
+    g.add_argument("--settle-tol", type=num, default=0.1, help="headway spread tolerance for 'settled', m [0.1]")
     g.add_argument("--out", help="write trajectories and parameters to this .npz file")
     g.add_argument("--plot", metavar="PREFIX", help="write PREFIX-headways, PREFIX-speeds, PREFIX-spacetime figures")
-    g.add_argument("--plot-every", type=int, default=6, help="headway figure: every K-th vehicle [6]")
-    g.add_argument("--plot-format", default="png", choices=("png", "pdf", "svg"), help="figure format [png]")
+    g.add_argument("--plot-every", type=int, default=None, help="headway figure: every K-th vehicle [6]")
+    g.add_argument("--plot-format", default=None, choices=FIGURE_FORMATS, help="figure format [png]")
     g.add_argument("--format", choices=("text", "json"), default="text", help="summary format [text]")
     g.add_argument("--no-progress", action="store_true", help="no progress line")
     g.add_argument("--backend", choices=("numba", "python"), default="numba", help="time-stepping kernel [numba]")
     return p
 
 
+def _given(args: argparse.Namespace, name: str) -> bool:
+    return getattr(args, name, None) is not None
+
+
+def _value(args: argparse.Namespace, name: str):
+    val = getattr(args, name, None)
+    return DEFAULTS.get(name) if val is None else val
+
+
 def config_from_args(args: argparse.Namespace):
-    """The :class:`~simulate.RingConfig` the arguments describe (``ValueError`` if invalid)."""
+    """The :class:`~simulate.RingConfig` the arguments describe.
+
+    Raises
+    ------
+    ValueError
+        One line naming the option, for an invalid value, an option without effect (see the
+        module docstring) or one that the ``--scenario`` sets.
+    """
     from stability import Arrangement, CosineOVF, PlatoonModel, parse_arrangement
     from stability.models import resolve_base
+
+    from stability.sweep_stability import unused_model_options
 
     from .config import DelayNoise, Perturbation, RingConfig
     from .scenarios import scenario
 
+    if _given(args, "N") and _given(args, "arrangement"):
+        raise ValueError("give either --N or --arrangement, not both")
     base = resolve_base(args.base, args.base_param, None if args.ovf is None else CosineOVF(*args.ovf))
-    noise_kind = args.delay_noise
     if args.scenario:
         sc = scenario(args.scenario)
-        connection, arrangement = sc.model.connection, sc.arrangement
-        delay = sc.model.delay if args.delay is None else args.delay
-        if noise_kind is None and sc.delay_noise is not None:
-            noise_kind = sc.delay_noise.kind
+        for name, flag in SCENARIO_SETS:
+            if _given(args, name):
+                raise ValueError(f"--scenario {args.scenario} sets the model, arrangement and delays: "
+                                 f"{flag} cannot be given with it (drop {flag}, or drop --scenario "
+                                 "and give the model yourself)")
+        model, arrangement, noise = replace(sc.model, base=base), sc.arrangement, sc.delay_noise
     else:
-        connection = args.model
-        arrangement = parse_arrangement(args.arrangement) if args.arrangement else Arrangement.uniform(args.N)
-        delay = 0.0 if args.delay is None else args.delay
-    for name in ("delay_bwd", "reaction_delay", "delay_noise_scale"):
-        val = getattr(args, name)
-        if val is not None and not val >= 0:
-            raise ValueError(f"{name.replace('_', ' ')} must be >= 0 s, got {val:g}")
-    if not delay >= 0:
-        raise ValueError(f"delay must be >= 0 s, got {delay:g}")
-    model = PlatoonModel(connection, base=base, p=args.p, delay=delay, delay_bwd=args.delay_bwd,
-                         delay_target=args.delay_target, reaction_delay=args.reaction_delay)
-    noise = None
-    if noise_kind not in (None, "none"):
-        noise = DelayNoise(noise_kind, args.delay_noise_scale, args.delay_noise_hold)
+        arrangement = (parse_arrangement(args.arrangement) if args.arrangement
+                       else Arrangement.uniform(_value(args, "N")))
+        model = PlatoonModel(_value(args, "model"), base=base, p=_value(args, "p"),
+                             delay=_value(args, "delay"), delay_bwd=args.delay_bwd,
+                             delay_target=_value(args, "delay_target"),
+                             reaction_delay=_value(args, "reaction_delay"))
+        kind = args.delay_noise
+        noise = None
+        if kind not in (None, "none"):
+            noise = DelayNoise(kind, _value(args, "delay_noise_scale"), _value(args, "delay_noise_hold"))
+        else:
+            for name, flag in (("delay_noise_scale", "--delay-noise-scale"),
+                               ("delay_noise_hold", "--delay-noise-hold")):
+                if _given(args, name):
+                    raise ValueError(f"{flag} has no effect without --delay-noise uniform or exponential")
+        unused = unused_model_options(model, arrangement, noise is not None)
+        for name, flag in (("p", "--p"), ("delay", "--delay"), ("delay_bwd", "--delay-bwd"),
+                           ("delay_noise", "--delay-noise"), ("delay_target", "--delay-target")):
+            if _given(args, name) and name in unused and not (name == "delay_noise" and noise is None):
+                raise ValueError(f"{flag} has no effect: {unused[name]}")
     linear = args.linear
+    cap = not (linear or args.no_cap)
+    braking = not (linear or args.no_braking)
+    for name, flag, on, switch in (("a_max", "--a-max", cap, "--no-cap"),
+                                   ("a_brake", "--a-brake", braking, "--no-braking"),
+                                   ("tau_safe", "--tau-safe", braking, "--no-braking")):
+        if _given(args, name) and not on:
+            raise ValueError(f"{flag} has no effect with {'--linear' if linear else switch}")
     return RingConfig(
         model=model, arrangement=arrangement, vehicles=args.vehicles, L=args.L, T=args.T, dt=args.dt,
-        a=args.a, a_max=args.a_max, a_brake=args.a_brake, tau_safe=args.tau_safe,
-        vehicle_length=args.length, cap_acceleration=not (linear or args.no_cap),
-        emergency_braking=not (linear or args.no_braking),
-        nonnegative_speed=not (linear or args.allow_negative_speed),
+        a=args.a, a_max=_value(args, "a_max"), a_brake=_value(args, "a_brake"),
+        tau_safe=_value(args, "tau_safe"), vehicle_length=args.length, cap_acceleration=cap,
+        emergency_braking=braking, nonnegative_speed=not (linear or args.allow_negative_speed),
         perturbation=Perturbation(args.perturbation, args.speed_perturbation, args.mode),
         delay_noise=noise, seed=args.seed, save_interval=args.save_interval,
         settle_tol=args.settle_tol,
@@ -156,57 +232,114 @@ def _text(result) -> str:
         f"min headway {m.min_headway:.4g} m",
     ]
     if not m.finite:
-        lines.append("warning      the state became non-finite")
+        lines.append(f"warning      the state became non-finite at t = {m.nonfinite_time:g} s: "
+                     "the run ended there")
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``ringsim``; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.plot_every < 1:
-        print("ringsim: error: --plot-every must be >= 1", file=sys.stderr)
-        return 2
+def _check_outputs(args) -> list:
+    """The output files (checked; before any work)."""
+    from stability.io import check_output_path
+
+    from .plot import figure_paths
+    from .result import NPZ_SUFFIXES
+
+    paths = []
+    if args.out is not None:
+        paths.append(check_output_path(args.out, NPZ_SUFFIXES))
+    if args.plot is not None:
+        paths += figure_paths(args.plot, _value(args, "plot_format"))
+    return paths
+
+
+def _write_outputs(args, result) -> None:
+    """The ``--out`` file and the figures, all or nothing (see the module docstring)."""
+    from stability.io import atomic_outputs
+
+    from .result import NPZ_SUFFIXES
+
+    paths = _check_outputs(args)
+    if not paths:
+        return
+    fmt = _value(args, "plot_format")
+    checks = ([NPZ_SUFFIXES] if args.out is not None else []) + \
+        ([(f".{fmt}",)] * 3 if args.plot is not None else [])
+    with atomic_outputs(paths, suffix_checks=checks) as tmps:
+        if args.out is not None:
+            with open(tmps.pop(0), "wb") as fh:
+                result.to_npz(fh)
+        if args.plot is not None:
+            import matplotlib
+
+            matplotlib.use("Agg", force=False)
+            import matplotlib.pyplot as plt
+
+            from .plot import panel_figures
+
+            for (_, fig), tmp in zip(panel_figures(result, _value(args, "plot_every")), tmps):
+                try:
+                    fig.savefig(tmp, format=fmt, dpi=120)
+                finally:
+                    plt.close(fig)
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
     if args.list_scenarios:
         from .scenarios import paper_scenarios
 
         for name, sc in paper_scenarios().items():
             print(f"{name:22s} {sc.description}")
-        return 0
-    try:
-        cfg = config_from_args(args)
-    except ValueError as exc:
-        print(f"ringsim: error: {exc}", file=sys.stderr)
-        return 2
-    from .progress import Progress
-    from .ring import simulate
+        return EXIT_OK
+    if args.plot is None:
+        for name, flag in (("plot_every", "--plot-every"), ("plot_format", "--plot-format")):
+            if _given(args, name):
+                raise ValueError(f"{flag} has no effect without --plot")
+    if _value(args, "plot_every") < 1:
+        raise ValueError(f"--plot-every {args.plot_every}: expected an integer >= 1")
+    _check_outputs(args)
+    cfg = config_from_args(args)
 
-    progress = None if args.no_progress else Progress("ringsim")
+    from .limits import check_workload
+    from .progress import Progress
+    from .ring import initial_state, simulate
+    from .scheme import step_limit
+
+    check_workload(cfg, force=args.force)
+    if cfg.seed is not None:
+        initial_state(cfg)  # overlapping vehicles, no steady state: refused before the run
+    limit = step_limit(cfg)
+    if not limit.stable:
+        linear = not (cfg.cap_acceleration or cfg.emergency_braking or cfg.nonnegative_speed)
+        if linear and not args.force:
+            raise ValueError(f"{limit.message()} (refused with --linear: nothing bounds the error; "
+                             "--force runs it anyway)")
+        print(f"{PROG}: warning: {limit.message()}", file=sys.stderr)
+
+    progress = None if args.no_progress else Progress(PROG)
     try:
         result = simulate(cfg, backend=args.backend, progress=progress)
-    except ValueError as exc:
-        print(f"ringsim: error: {exc}", file=sys.stderr)
-        return 2
     finally:
         if progress is not None:
             progress.close()
-    try:
-        if args.out:
-            result.save(args.out)
-        if args.plot:
-            from .plot import save_figures
-
-            save_figures(result, args.plot, args.plot_format, every=args.plot_every)
-    except OSError as exc:
-        print(f"ringsim: error: cannot write output: {exc}", file=sys.stderr)
-        return 2
+    _write_outputs(args, result)
     if args.format == "json":
         out = result.summary()
         out["parameters"] = _finite(result.parameters())
         print(json.dumps(out, allow_nan=False))
     else:
         print(_text(result))
-    return 0
+    if not result.metrics.finite:
+        print(f"{PROG}: error: the state became non-finite (NaN or infinity) at t = "
+              f"{result.metrics.nonfinite_time:g} s; the run ended there and the summary says "
+              "\"finite\": false (a smaller --dt may help)", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``ringsim``; returns the exit status (see the module docstring)."""
+    return run_command(PROG, _run, argv)
 
 
 def _finite(obj):

@@ -190,6 +190,11 @@ class RingConfig:
                 or self.vehicles < 1:
             raise ValueError(f"vehicle count must be an integer >= 1, got {self.vehicles!r}")
         n = self.arrangement.size
+        if n > self.vehicles:
+            raise ValueError(
+                f"arrangement {self.arrangement.label!r} has {n} vehicles per cell, more than the "
+                f"{self.vehicles} vehicles on the ring"
+            )
         if self.vehicles % n:
             raise ValueError(
                 f"arrangement {self.arrangement.label!r} has {n} vehicles per cell, "
@@ -207,11 +212,14 @@ class RingConfig:
                 f"need L > {self.vehicles * self.vehicle_length:g} m, got L = {self.L:g} m"
             )
         steps = self.T / self.dt
+        if not math.isfinite(steps):
+            raise ValueError(f"T = {self.T:g} s is not a finite number of steps dt = {self.dt:g} s")
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
             raise ValueError(f"T = {self.T:g} s must be a whole number of steps dt = {self.dt:g} s")
         if self.save_interval is not None:
             s = self.save_interval / self.dt
-            if not (self.save_interval > 0 and abs(s - round(s)) < 1e-9 * max(1.0, s)):
+            if not (self.save_interval > 0 and math.isfinite(s)
+                    and abs(s - round(s)) < 1e-9 * max(1.0, s)):
                 raise ValueError(
                     f"save interval {self.save_interval:g} s must be a positive multiple of dt = {self.dt:g} s"
                 )

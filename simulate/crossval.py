@@ -25,7 +25,6 @@ tests use, ``--vehicles 120`` for the paper's ring).
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from dataclasses import dataclass, field
@@ -36,6 +35,7 @@ import numpy as np
 from stability import Arrangement, LinearRing, PlatoonModel, parse_arrangement
 from stability.roots import mode_roots, ring_modes
 
+from .command import OneLineParser, run_command
 from .config import Perturbation, RingConfig
 from .result import SimulationResult
 from .ring import simulate_ensemble
@@ -358,16 +358,24 @@ def format_table(table: ComparisonTable) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Print the agreement table; exit status 1 if a row disagrees."""
-    ap = argparse.ArgumentParser(prog="python -m simulate.crossval", description=__doc__.split("\n")[0])
+def _run(argv: Sequence[str] | None) -> int:
+    from .limits import check_workload
+
+    ap = OneLineParser(prog="platoon-crossval", description=__doc__.split("\n")[0])
     ap.add_argument("--vehicles", type=int, default=40, help="ring size (default 40; the paper: 120)")
     ap.add_argument("--quick", action="store_true", help="the short subset the tests run")
     ap.add_argument("--format", choices=("text", "json"), default="text")
+    ap.add_argument("--force", action="store_true",
+                    help="run a table beyond the size limits (about 1e10 vehicle-steps or 4 GiB)")
     args = ap.parse_args(argv)
     if args.vehicles < 8:
-        ap.error("--vehicles must be >= 8")
+        ap.error(f"--vehicles {args.vehicles}: expected an integer >= 8")
     cases = default_cases(args.vehicles, args.quick)
+    # the longest runs the table can make (run_length; random starts up to 4000 s), at dt and
+    # dt / 2, frames every 0.2 s
+    check_workload([c.config.replace(T=4000.0 if c.mode is None else 1500.0, dt=d,
+                                     save_interval=0.2).linear()
+                    for c in cases for d in (c.config.dt, c.config.dt / 2)], force=args.force)
     table = growth_rate_comparison(cases)
     if args.format == "json":
         import json
@@ -377,6 +385,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"\n{sum(r.agrees for r in table.rows)}/{len(table.rows)} within "
               f"{RTOL:.0%} (or {ATOL:g} 1/s near zero); a = per case, h = 22 m, exact delays")
     return 0 if table.all_agree else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print the agreement table; exit status 1 if a row disagrees (2 for bad input, one line on
+    stderr; 130 after Ctrl-C)."""
+    return run_command("platoon-crossval", _run, argv)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,10 @@ class Summary:
     collisions : int
         Onsets of a headway below the vehicle length.
     finite : bool
-        No NaN or infinity in the final state.
+        No NaN or infinity in any state: a run whose state stops being finite ends there
+        (and is never settled).
+    nonfinite_time : float or None
+        Time (s) of the first non-finite state; ``None`` if every state was finite.
     """
 
     settled: bool
@@ -52,6 +55,7 @@ class Summary:
     braking_events: int
     collisions: int
     finite: bool
+    nonfinite_time: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary (non-finite floats as ``None``)."""
@@ -105,7 +109,8 @@ def speed_envelope(v) -> tuple[np.ndarray, np.ndarray]:
 
 
 def summary_table(results) -> dict[str, np.ndarray]:
-    """The metrics of many runs as one array per metric (``settling_time``: ``nan`` if unsettled).
+    """The metrics of many runs as one array per metric (``settling_time``: ``nan`` if unsettled;
+    ``nonfinite_time``: ``nan`` if finite).
 
     Examples
     --------
@@ -117,7 +122,7 @@ def summary_table(results) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for name in Summary.__dataclass_fields__:
         vals = [getattr(m, name) for m in rows]
-        if name == "settling_time":
+        if name in ("settling_time", "nonfinite_time"):
             out[name] = np.array([np.nan if x is None else x for x in vals], dtype=float)
         else:
             out[name] = np.array(vals)

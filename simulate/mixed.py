@@ -20,6 +20,7 @@ from typing import Sequence
 from stability import Arrangement, PlatoonModel, parse_arrangement
 from stability.mixed import growth_rate, order_check, stable_intervals
 
+from .command import OneLineParser, finite_float, run_command
 from .scenarios import evenly_mixed, segregated
 
 __all__ = ["MixedRow", "paper_arrangements", "mixed_autonomy_table", "format_mixed_table", "main"]
@@ -115,12 +116,18 @@ def format_mixed_table(rows: Sequence[MixedRow], a: float = 0.6) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line ``platoon-mixed``: print the table of the paper's mixes; returns the exit code."""
-    ap = argparse.ArgumentParser(prog="python -m simulate.mixed", description=__doc__.split("\n")[0])
-    ap.add_argument("--a", type=float, default=0.6)
-    ap.add_argument("--h", type=float, default=22.0)
-    ap.add_argument("--a-max", type=float, default=5.0)
+def _positive(text: str) -> float:
+    val = finite_float(text)
+    if not val > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return val
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    ap = OneLineParser(prog="platoon-mixed", description=__doc__.split("\n")[0])
+    ap.add_argument("--a", type=_positive, default=0.6, help="sensitivity of the growth-rate column, 1/s [0.6]")
+    ap.add_argument("--h", type=_positive, default=22.0, help="equilibrium headway, m [22]")
+    ap.add_argument("--a-max", type=_positive, default=5.0, help="upper end of the a range, 1/s [5]")
     ap.add_argument("--only", nargs="*", help="subset of the case names")
     ap.add_argument("--format", choices=("text", "json"), default="text")
     args = ap.parse_args(argv)
@@ -128,6 +135,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     for n in args.only or []:
         if n not in known:
             ap.error(f"unknown case {n!r}: expected one of {', '.join(known)}")
+    base = PlatoonModel("none").base
+    if base.ovf is not None and not base.slope(args.h) > 1e-9:
+        lo, hi = base.ovf.sensitive_range
+        ap.error(f"--h {args.h:g}: expected {lo:g} < h < {hi:g} m (V'(h) = 0 there: the OVF is flat, "
+                 "the equilibrium degenerate)")
     rows = mixed_autonomy_table(args.h, args.a, args.a_max, args.only)
     if args.format == "json":
         print(json.dumps([asdict(r) for r in rows], indent=1))
@@ -136,6 +148,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"\nno connection, no delay, h = {args.h:g} m, 120 vehicles; critical a: stable for "
               f"a in (critical, {args.a_max:g}]; order: max |lambda| change over random reorderings")
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line ``platoon-mixed``: print the table of the paper's mixes; returns the exit
+    code (2 for bad input, one line on stderr; 130 after Ctrl-C)."""
+    return run_command("platoon-mixed", _run, argv)
 
 
 if __name__ == "__main__":

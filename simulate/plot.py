@@ -7,10 +7,12 @@ from typing import Sequence
 
 import numpy as np
 
+from stability.io import atomic_outputs, check_output_path
+
 from .result import SimulationResult
 
 __all__ = ["headway_window", "plot_headways", "plot_speed_range", "plot_space_time",
-           "plot_summary", "save_figures"]
+           "plot_summary", "figure_paths", "panel_figures", "save_figures", "FIGURE_FORMATS"]
 
 
 def headway_window(result: SimulationResult, tail: float = 200.0, minimum: float = 10.0) -> tuple[float, float]:
@@ -105,25 +107,85 @@ def plot_summary(result: SimulationResult):
     return fig
 
 
+#: Figure formats :func:`save_figures` writes (matplotlib's names).
+FIGURE_FORMATS = ("png", "pdf", "svg")
+
+_PANELS = ("headways", "speeds", "spacetime")
+
+
+def figure_paths(prefix: str | Path, fmt: str = "png") -> list[Path]:
+    """The files :func:`save_figures` writes, each checked (:func:`stability.io.check_output_path`).
+
+    Call it before a long run to refuse a bad prefix or format up front.
+
+    Raises
+    ------
+    ValueError
+        An unknown format, a prefix whose folder does not exist, or a target that is a folder,
+        a device or otherwise not a regular file.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> [p.name for p in figure_paths(Path(tempfile.mkdtemp()) / "run", "pdf")]
+    ['run-headways.pdf', 'run-speeds.pdf', 'run-spacetime.pdf']
+    >>> figure_paths("run", "jpg")
+    Traceback (most recent call last):
+    ...
+    ValueError: figure format 'jpg': expected one of png, pdf, svg
+    """
+    if fmt not in FIGURE_FORMATS:
+        raise ValueError(f"figure format {fmt!r}: expected one of {', '.join(FIGURE_FORMATS)}")
+    prefix = Path(prefix)
+    if not prefix.name:
+        raise ValueError(f"figure prefix {str(prefix)!r}: expected a file name prefix like figs/run")
+    return [check_output_path(prefix.with_name(f"{prefix.name}-{name}.{fmt}"), (f".{fmt}",))
+            for name in _PANELS]
+
+
+def panel_figures(result: SimulationResult, every: int = 6):
+    """The three panels of :func:`save_figures` as separate figures, one at a time.
+
+    Yields ``(name, figure)`` with ``name`` in ``("headways", "speeds", "spacetime")``; the
+    caller closes each figure (``matplotlib.pyplot.close``).
+    """
+    import matplotlib.pyplot as plt
+
+    drawers = {"headways": lambda r, ax: plot_headways(r, ax, every=every),
+               "speeds": plot_speed_range, "spacetime": plot_space_time}
+    for name in _PANELS:
+        fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
+        try:
+            drawers[name](result, ax)
+        except BaseException:
+            plt.close(fig)
+            raise
+        yield name, fig
+
+
 def save_figures(result: SimulationResult, prefix: str | Path, fmt: str = "png", every: int = 6) -> list[Path]:
     """Write ``PREFIX-headways.FMT`` (every ``every``-th vehicle), ``PREFIX-speeds.FMT`` and
-    ``PREFIX-spacetime.FMT``."""
+    ``PREFIX-spacetime.FMT``.
+
+    All or nothing (:func:`stability.io.atomic_outputs`, each figure saved with an explicit
+    ``format=``): if any figure fails, none of the three files changes and no partial or
+    temporary file is left. The prefix's folder must exist.
+
+    Raises
+    ------
+    ValueError
+        See :func:`figure_paths` (checked before any figure is drawn).
+    """
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    prefix = Path(prefix)
-    if prefix.parent and not prefix.parent.exists():
-        prefix.parent.mkdir(parents=True, exist_ok=True)
-    paths = []
-    panels = (("headways", lambda r, ax: plot_headways(r, ax, every=every)),
-              ("speeds", plot_speed_range), ("spacetime", plot_space_time))
-    for name, fn in panels:
-        fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
-        fn(result, ax)
-        path = prefix.with_name(f"{prefix.name}-{name}.{fmt}")
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        paths.append(path)
+    paths = figure_paths(prefix, fmt)
+    with atomic_outputs(paths, suffix_checks=[(f".{fmt}",)] * len(paths)) as tmps:
+        for (_, fig), tmp in zip(panel_figures(result, every), tmps):
+            try:
+                fig.savefig(tmp, format=fmt, dpi=120)
+            finally:
+                plt.close(fig)
     return paths

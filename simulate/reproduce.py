@@ -20,8 +20,8 @@ runs (``T = 400`` s) and coarsens the maps, for CI.
 
 from __future__ import annotations
 
-import argparse
 import json
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -31,14 +31,16 @@ from typing import Sequence
 import numpy as np
 
 from stability import LinearRing
+from stability.io import atomic_output, atomic_write, check_output_path
 from stability.roots import rightmost_root, ring_modes
 
+from .command import OneLineParser, run_command
 from .ring import simulate_ensemble
 from .scenarios import Scenario, paper_scenarios
 
 __all__ = ["FIGURES", "PAPER_STATEMENTS", "ScenarioRow", "linear_prediction", "scenario_summary",
            "format_summary", "figure_ch3_f1", "figure_stability_maps", "figure_simulation",
-           "reproduce", "main"]
+           "output_files", "check_outdir", "reproduce", "main"]
 
 #: Simulation figures of the paper: name -> (scenarios, panels).
 FIGURES: dict[str, tuple[tuple[str, ...], str]] = {
@@ -150,15 +152,12 @@ def figure_ch3_f1(path: Path) -> Path:
     a2.set_ylabel("flow (veh/h)")
     fig.suptitle("Fig. ch3_f1: cosine OVF h_s=7 m, h_f=37 m, v_f=20 m/s; fundamental diagram q = rho V(1/rho)",
                  fontsize="small")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, dpi=110)
     return path
 
 
 def figure_stability_maps(outdir: Path, quick: bool = False) -> list[Path]:
     """``stabplot1``-``stabplot3``: exact continuum boundaries, printed theorems dashed."""
-    import matplotlib.pyplot as plt
-
     from stability import Arrangement, PlatoonModel
     from stability.maps import stability_map
     from stability.plot import plot_stability_maps
@@ -181,8 +180,7 @@ def figure_stability_maps(outdir: Path, quick: bool = False) -> list[Path]:
         ax = plot_stability_maps(maps, labels=labels,
                                  title=f"Fig. {name}: {title}; continuum, exact (solid), printed theorem (dashed)")
         path = outdir / f"{name}.png"
-        ax.figure.savefig(path, dpi=110)
-        plt.close(ax.figure)
+        _save(ax.figure, path, dpi=110)
         paths.append(path)
     return paths
 
@@ -216,17 +214,63 @@ def figure_simulation(name: str, results: dict, path: Path) -> Path:
                  f"T={c.T:g} s, dt={c.dt:g} s, seed {c.seed}, perturbation "
                  f"U(-{c.perturbation.position:g}, {c.perturbation.position:g}) m and m/s;\n"
                  f"cap a_m={c.a_max:g}, braking a_b={c.a_brake:g}", fontsize="small")
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path, dpi=100)
     return path
 
 
+def _save(fig, path: Path, dpi: int) -> None:
+    """Write a PNG atomically (:func:`stability.io.atomic_output`) and close the figure."""
+    import matplotlib.pyplot as plt
+
+    try:
+        with atomic_output(path, suffix_check=(".png",)) as tmp:
+            fig.savefig(tmp, format="png", dpi=dpi)
+    finally:
+        plt.close(fig)
+
+
+def output_files(outdir: str | Path) -> list[Path]:
+    """Every file :func:`reproduce` writes into ``outdir``."""
+    out = Path(outdir)
+    names = ["ch3_f1", "stabplot1", "stabplot2", "stabplot3", *FIGURES]
+    return [out / f"{n}.png" for n in names] + [out / "summary.txt", out / "summary.json"]
+
+
+def check_outdir(outdir: str | Path) -> Path:
+    """``outdir``, if :func:`reproduce` can create it (or write into it); ``ValueError`` otherwise.
+
+    The folder may not exist yet (it is created, with its parents); what exists of it must be
+    a writable folder, and every file it would write must be a regular file or absent.
+    """
+    out = Path(outdir)
+    if not str(outdir).strip():
+        raise ValueError("output folder is empty: expected a folder name")
+    first = out
+    while not first.exists():
+        if first.parent == first:
+            break
+        first = first.parent
+    if os.path.lexists(first) and not first.is_dir():
+        raise ValueError(f"output folder {str(outdir)!r}: {str(first)!r} is not a folder")
+    if not os.access(first, os.W_OK | os.X_OK):
+        raise ValueError(f"output folder {str(outdir)!r}: {str(first)!r} is not writable")
+    if out.is_dir():
+        for f in output_files(out):
+            check_output_path(f, None)
+    return out
+
+
 def reproduce(outdir: str | Path, quick: bool = False, seeds: Sequence[int] = (0, 1, 2)) -> dict:
-    """Write every figure and the scenario summary into ``outdir``; returns the paths and rows."""
+    """Write every figure and the scenario summary into ``outdir``; returns the paths and rows.
+
+    The folder is checked first (:func:`check_outdir`) and created if needed. Each file is
+    written atomically (:mod:`stability.io`): an interrupted or failed run leaves the files
+    finished so far, each complete, and no partial or temporary file.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
-    out = Path(outdir)
+    out = check_outdir(outdir)
     out.mkdir(parents=True, exist_ok=True)
     T = 400.0 if quick else 4000.0
     paths = [figure_ch3_f1(out / "ch3_f1.png")]
@@ -238,28 +282,36 @@ def reproduce(outdir: str | Path, quick: bool = False, seeds: Sequence[int] = (0
     for name in FIGURES:
         paths.append(figure_simulation(name, results, out / f"{name}.png"))
     rows = scenario_summary(needed, seeds, T)
-    (out / "summary.txt").write_text(format_summary(rows) + "\n")
-    (out / "summary.json").write_text(json.dumps([asdict(r) for r in rows], indent=1))
+    atomic_write(out / "summary.txt", format_summary(rows) + "\n")
+    atomic_write(out / "summary.json", json.dumps([asdict(r) for r in rows], indent=1))
     return {"figures": paths, "rows": rows}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line ``platoon-reproduce OUTDIR``: the figures and the summary; returns the exit code."""
-    ap = argparse.ArgumentParser(prog="python -m simulate.reproduce", description=__doc__.split("\n")[0])
-    ap.add_argument("outdir")
+def _run(argv: Sequence[str] | None) -> int:
+    ap = OneLineParser(prog="platoon-reproduce", description=__doc__.split("\n")[0])
+    ap.add_argument("outdir", help="folder of the figures and the summary (created if needed)")
     ap.add_argument("--quick", action="store_true", help="T = 400 s and coarse maps (CI)")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per scenario in the summary [3]")
     ap.add_argument("--summary-only", action="store_true", help="print the scenario summary only")
     args = ap.parse_args(argv)
+    if args.seeds < 1:
+        ap.error(f"--seeds {args.seeds}: expected an integer >= 1")
     tic = time.perf_counter()
     if args.summary_only:
         rows = scenario_summary(seeds=range(args.seeds), T=400.0 if args.quick else 4000.0)
         print(format_summary(rows))
         return 0
+    check_outdir(args.outdir)
     done = reproduce(args.outdir, args.quick, tuple(range(args.seeds)))
     print(format_summary(done["rows"]))
     print(f"\n{len(done['figures'])} figures in {args.outdir} ({time.perf_counter() - tic:.0f} s)")
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line ``platoon-reproduce OUTDIR``: the figures and the summary; returns the exit
+    code (2 for bad input, one line on stderr; 130 after Ctrl-C)."""
+    return run_command("platoon-reproduce", _run, argv)
 
 
 if __name__ == "__main__":

@@ -6,14 +6,19 @@ import json
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
+
+from stability.io import atomic_output
 
 from .config import RingConfig
 from .metrics import Summary, ring_headways, speed_envelope
 
-__all__ = ["SimulationResult", "load_npz"]
+__all__ = ["SimulationResult", "load_npz", "NPZ_SUFFIXES"]
+
+#: File names :meth:`SimulationResult.save` accepts.
+NPZ_SUFFIXES = (".npz",)
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,19 +79,33 @@ class SimulationResult:
         out["seed"] = self.seed
         return out
 
-    def save(self, path: str | Path) -> Path:
-        """Write ``t``, ``x``, ``v``, ``headway`` (``(time, vehicle)``), the final state, the
-        equilibrium, the metrics and the parameters (JSON strings) to a ``.npz`` file."""
-        path = Path(path)
+    def to_npz(self, file: BinaryIO) -> None:
+        """Write the ``.npz`` content (see :meth:`save`) to an open binary file."""
         np.savez_compressed(
-            path,
+            file,
             t=self.t, x=self.x, v=self.v, headway=self.headway,
             final_x=self.final_x, final_v=self.final_v,
             eq_headway=self.eq_headway, eq_speed=np.float64(self.eq_speed),
             parameters=np.array(json.dumps(self.parameters())),
             summary=np.array(json.dumps(self.summary())),
         )
-        return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+
+    def save(self, path: str | Path) -> Path:
+        """Write ``t``, ``x``, ``v``, ``headway`` (``(time, vehicle)``), the final state, the
+        equilibrium, the metrics and the parameters (JSON strings) to a ``.npz`` file.
+
+        The file is written at exactly ``path``, atomically (:func:`stability.io.atomic_output`):
+        a failed write leaves no partial file and an existing file untouched.
+
+        Raises
+        ------
+        ValueError
+            ``path`` does not end in ``.npz``, is a folder, a device or in a missing folder.
+        """
+        # through an open file: given a name, numpy appends ".npz" to one without it
+        with atomic_output(path, suffix_check=NPZ_SUFFIXES) as tmp, open(tmp, "wb") as fh:
+            self.to_npz(fh)
+        return Path(path)
 
 
 def load_npz(path: str | Path) -> dict[str, Any]:

@@ -30,12 +30,12 @@ import sympy as sp
 
 from stability import equilibrium
 
-from .config import RingConfig
+from .config import Perturbation, RingConfig  # noqa: F401 (Perturbation: in a doctest)
 from .kernel import make_kernel, sp_key, split_lag
 from .metrics import Summary, ring_headways
 from .result import SimulationResult
 
-__all__ = ["simulate", "simulate_ensemble", "grid", "CHUNK_STEPS"]
+__all__ = ["simulate", "simulate_ensemble", "grid", "initial_state", "CHUNK_STEPS"]
 
 #: Steps advanced per kernel call (progress and delay-noise blocks); fixed, so results never
 #: depend on how a run is split.
@@ -89,17 +89,67 @@ def _cell_terms(model, arrangement) -> list[list[tuple[int, float, float, bool]]
     return out
 
 
+def initial_state(config: RingConfig, seed: int | None = None):
+    """The steady state and the perturbed initial positions and speeds of a run.
+
+    Parameters
+    ----------
+    config : RingConfig
+    seed : int, optional
+        Seed of the perturbation; default ``config.seed`` (which must then not be ``None``).
+
+    Returns
+    -------
+    eq : stability.Equilibrium
+        The cell's steady state.
+    x0, v0 : ndarray, shape (vehicles,)
+        Initial positions (m) and speeds (m/s).
+
+    Raises
+    ------
+    ValueError
+        The law has no steady state at the run's headway (a non-finite speed), or the
+        perturbation makes vehicles overlap: an initial headway below the vehicle length.
+
+    Examples
+    --------
+    >>> eq, x0, v0 = initial_state(RingConfig(vehicles=30, L=660.0))
+    >>> round(eq.speed, 9), x0.shape
+    (10.0, (30,))
+    >>> initial_state(RingConfig(perturbation=Perturbation(9.0)))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: overlapping vehicles in the initial state: the position perturbation (up to 9 m) leaves vehicle 91 4.842 m behind the one ahead, less than the vehicle length 5 m ...
+    """
+    seed = config.seed if seed is None else seed
+    if seed is None:
+        raise ValueError("initial_state needs a seed (config.seed is None)")
+    M = config.vehicles
+    eq = equilibrium(_canonical(config.model), config.arrangement, config.headway, config.a)
+    if not (np.all(np.isfinite(eq.headways)) and np.isfinite(eq.speed)):
+        raise ValueError(f"the base law {config.model.base.name} has no steady state at headway "
+                         f"h = {config.headway:g} m (equilibrium speed {eq.speed})")
+    dx, dv = config.perturbation.draw(np.random.default_rng(seed), M)
+    x0 = eq.positions(config.cells) + dx
+    v0 = np.full(M, eq.speed) + dv
+    h0 = ring_headways(x0, config.L)
+    worst = int(np.argmin(h0))
+    if not h0[worst] >= config.vehicle_length:
+        raise ValueError(
+            f"overlapping vehicles in the initial state: the position perturbation (up to "
+            f"{config.perturbation.position:g} m) leaves vehicle {worst} {h0[worst]:.4g} m behind "
+            f"the one ahead, less than the vehicle length {config.vehicle_length:g} m (equilibrium "
+            f"headway {config.headway:g} m): use a smaller perturbation or a longer ring")
+    return eq, x0, v0
+
+
 def _plan(config: RingConfig) -> _Plan:
     model, M, dt = config.model, config.vehicles, config.dt
     seed = config.seed
     if seed is None:
         seed = int(np.random.SeedSequence().entropy % (2**63))
-    eq = equilibrium(_canonical(model), config.arrangement, config.headway, config.a)
+    eq, x0, v0 = initial_state(config, seed)
     eq_h = np.tile(eq.headways, config.cells)
-    base_x = eq.positions(config.cells)
-    dx, dv = config.perturbation.draw(np.random.default_rng(seed), M)
-    x0 = base_x + dx
-    v0 = np.full(M, eq.speed) + dv
 
     tau_r = float(model.reaction_delay)
     headway_target = model.delay_target == "headway"
@@ -204,8 +254,8 @@ def _run_group(plans: list[_Plan], backend: Backend, progress: Callable[[float],
             hx[b, g % K] = p.x0 + p.v0 * (g * dt)
             hv[b, g % K] = p.v0
     frames = N // S + 1 if S else 1
-    out_x = np.empty((B, frames, M))
-    out_v = np.empty((B, frames, M))
+    out_x = np.full((B, frames, M), np.nan)  # frames after a run ends early stay NaN
+    out_v = np.full((B, frames, M), np.nan)
     out_x[:, 0] = hx[:, 0]
     out_v[:, 0] = hv[:, 0]
 
@@ -221,8 +271,8 @@ def _run_group(plans: list[_Plan], backend: Backend, progress: Callable[[float],
     streams = [_NoiseStream(p) for p in plans]
     prev_brake = np.zeros((B, M), dtype=np.bool_)
     prev_coll = np.zeros((B, M), dtype=np.bool_)
-    counters = np.zeros((B, 3), dtype=np.int64)
-    counters[:, 2] = -1
+    counters = np.zeros((B, 4), dtype=np.int64)
+    counters[:, 2:] = -1  # last unsettled step; step of a non-finite state
     extremes = np.tile(np.array([np.inf, -np.inf, np.inf]), (B, 1))
     acc = np.zeros((B, M))
     nlag = max(len(p.lags) for p in plans)
@@ -250,28 +300,37 @@ def _run_group(plans: list[_Plan], backend: Backend, progress: Callable[[float],
         g += n
         if progress is not None:
             progress(g / N)
+        if (counters[:, 3] >= 0).all():  # every run ended at a non-finite state
+            if progress is not None:
+                progress(1.0)
+            break
     elapsed = time.perf_counter() - tic
 
     results = []
     for b, p in enumerate(plans):
         cfg = p.config
-        fx, fv = hx[b, N % K].copy(), hv[b, N % K].copy()
-        fh = ring_headways(fx, cfg.L)
-        dev = fh - p.eq_h
+        stop = int(counters[b, 3])
+        finite = stop < 0
+        end = N if finite else stop  # the state the run ended with
+        fx, fv = hx[b, end % K].copy(), hv[b, end % K].copy()
+        with np.errstate(all="ignore"):  # a non-finite final state gives NaN metrics, quietly
+            fh = ring_headways(fx, cfg.L)
+            dev = fh - p.eq_h
+            std, spread = float(np.std(fh)), float(dev.max() - dev.min())
         last_bad = int(counters[b, 2])
-        settled = last_bad < N
-        finite = bool(np.all(np.isfinite(fx)) and np.all(np.isfinite(fv)))
+        settled = finite and last_bad < N
         metrics = Summary(
             settled=settled,
             settling_time=(last_bad + 1) * dt if settled else None,
-            final_headway_std=float(np.std(fh)),
-            final_spread=float(dev.max() - dev.min()),
+            final_headway_std=std,
+            final_spread=spread,
             min_speed=float(extremes[b, 0]),
             max_speed=float(extremes[b, 1]),
             min_headway=float(extremes[b, 2]),
             braking_events=int(counters[b, 0]),
             collisions=int(counters[b, 1]),
             finite=finite,
+            nonfinite_time=None if finite else stop * dt,
         )
         t = np.arange(frames) * (S * dt) if S else np.zeros(1)
         results.append(SimulationResult(cfg, p.seed, t, out_x[b], out_v[b], p.eq_h, p.eq_speed,

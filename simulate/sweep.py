@@ -34,9 +34,10 @@ import numpy as np
 from stability import CarFollowingModel, ovm
 from stability.sweep import Grid, Parameter, SweepRun, SweepTask, Variable, run_sweep
 from stability.sweep_stability import (MODEL_PARAMETERS, _arrangement_defaults, _cell, _model,
-                                       _normalize_arrangements)
+                                       _normalize_arrangements, check_model_effects)
 
 from .config import DelayNoise, Perturbation, RingConfig
+from .limits import check_workload, estimate_workload
 from .metrics import summary_table
 
 __all__ = ["SimulationTask", "simulation_sweep", "SEED_RULE"]
@@ -93,8 +94,15 @@ _VARIABLES = [
     Variable("min_headway", "f8", "m", "smallest headway of any vehicle at any step"),
     Variable("braking_events", "i8", "1", "onsets of emergency braking"),
     Variable("collisions", "i8", "1", "onsets of a headway below the vehicle length"),
-    Variable("finite", "bool", None, "no NaN or infinity in the final state"),
+    Variable("finite", "bool", None, "no NaN or infinity in any state (a non-finite state ends the run)"),
 ]
+
+#: Bytes of one batch of runs advanced together (a chunk is split into batches below this).
+BATCH_BYTES = 2**30
+#: Distinct initial states checked for overlapping vehicles before a sweep (beyond: the corners).
+INITIAL_CHECKS = 20000
+_INITIAL_KEYS = ("seed", "perturbation", "mode", "vehicles", "L", "h", "vehicle_length", "N",
+                 "arrangement", "a")
 
 # numba's workqueue threading layer must not be entered from two threads at once (a Dask worker
 # with several threads); one chunk at a time per process is the safe choice.
@@ -109,6 +117,18 @@ class SimulationTask(SweepTask):
     ----------
     base : CarFollowingModel, optional
         Base car-following law of every vehicle (default: the OVM with the paper's cosine OVF).
+    force : bool
+        Run points beyond the size limits of :mod:`simulate.limits`, or linear runs
+        (``cap_acceleration``, ``emergency_braking`` and ``nonnegative_speed`` all off) whose
+        time step is beyond the explicit scheme's stability limit (:mod:`simulate.scheme`).
+        Not part of the sweep's identity: it changes what is refused, not the results.
+
+    Checks before any work (:meth:`prepare`): every corner of the grid is a valid configuration
+    within the limits; no point starts with overlapping vehicles (every distinct initial state
+    up to :data:`INITIAL_CHECKS`, else the corners); no model option given explicitly is
+    without effect at every point (e.g. ``p`` without the two-way connection, ``a_max`` without
+    the cap). A time step beyond the stability limit with the nonlinear modifications on is
+    reported in :attr:`warnings`.
 
     Sweep parameters (:class:`~stability.sweep.Grid` names, ``ringsim`` defaults): ``N`` (5) or
     ``arrangement``, ``connection`` ("none"), ``p``, ``delay``, ``delay_bwd``,
@@ -128,7 +148,9 @@ class SimulationTask(SweepTask):
     """
 
     base: CarFollowingModel | None = None
+    force: bool = False
     _cache: dict = field(default_factory=dict, init=False, repr=False)
+    _warnings: list = field(default_factory=list, init=False, repr=False)
 
     kind: ClassVar[str] = "simulate"
     parameters: ClassVar[dict[str, Parameter]] = _PARAMETERS
@@ -148,14 +170,63 @@ class SimulationTask(SweepTask):
         return out
 
     def prepare(self, grid: Grid) -> Grid:
-        return super().prepare(_normalize_arrangements(grid) if "arrangement" in grid.given()
-                               else grid)
+        """The grid validated and completed (see the class docstring for the checks)."""
+        given = grid.given()
+        out = super().prepare(_normalize_arrangements(grid) if "arrangement" in given else grid)
+        fixed = out.fixed_dict
+        check_model_effects(out, given, _values(out, "delay_noise"))
+        given = {n for n in given if n in out.names or fixed.get(n) != self.parameters[n].default}
+        if all(k == "none" for k in _values(out, "delay_noise")):
+            for name in ("delay_noise_scale", "delay_noise_hold"):
+                if name in given:
+                    raise ValueError(f"{name}: no effect without random delays (delay_noise)")
+        for name, switch, flag in (("a_max", "cap_acceleration", "--no-cap"),
+                                   ("a_brake", "emergency_braking", "--no-braking"),
+                                   ("tau_safe", "emergency_braking", "--no-braking")):
+            if name in given and not fixed[switch]:
+                raise ValueError(f"{name}: no effect with {switch} off ({flag} or --linear)")
+        self._check_initial_states(out)
+        return out
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Warnings of the last :meth:`prepare` (a time step beyond the scheme's stability
+        limit with the nonlinear modifications on, at some corner of the grid)."""
+        return tuple(getattr(self, "_warnings", ()))
+
+    def _check_initial_states(self, grid: Grid) -> None:
+        """Every distinct initial state (up to :data:`INITIAL_CHECKS`) free of overlaps."""
+        from .ring import initial_state
+
+        keys = list(_INITIAL_KEYS)
+        if grid.fixed_dict.get("delay_target") == "remote":  # the steady state moves with the model
+            keys += ["connection", "p", "delay", "delay_bwd", "reaction_delay"]
+        keys = [k for k in keys if k in grid.names]
+        sizes = [len(ax.values) for ax in grid.axes if ax.name in keys]
+        if int(np.prod(sizes, dtype=np.int64)) > INITIAL_CHECKS:
+            return  # the corners were checked by check()
+        axes = [ax for ax in grid.axes if ax.name in keys]
+        for combo in product(*(ax.values for ax in axes)):
+            pt = {**grid.fixed_dict, **{ax.name: ax.values[0] for ax in grid.axes},
+                  **dict(zip((ax.name for ax in axes), combo))}
+            try:
+                initial_state(self.config(pt))
+            except ValueError as exc:
+                where = ", ".join(f"{ax.name}={v}" for ax, v in zip(axes, combo))
+                raise ValueError(f"{exc} (at {where})" if where else str(exc)) from None
 
     def check(self, grid: Grid) -> None:
         """Build the configurations at the corners of the grid (each axis's smallest and largest
         value, every value of short or non-numeric axes): the constraints between parameters
         (cell size dividing the vehicles, ring long enough, delay shorter than the run) are
-        monotone in each, so a grid whose corners are valid is valid."""
+        monotone in each, so a grid whose corners are valid is valid. Each corner is also held
+        to the size limits (:func:`simulate.limits.check_workload`) and to the time step's
+        stability limit (:func:`simulate.scheme.step_limit`)."""
+        from .ring import initial_state
+        from .scheme import step_limit
+
+        warnings: list[str] = []
+        limits: dict[tuple, object] = {}
         choices = []
         for ax in grid.axes:
             vals = list(ax.values)
@@ -170,10 +241,24 @@ class SimulationTask(SweepTask):
                 break
             pt = {**grid.fixed_dict, **dict(zip(grid.names, combo))}
             try:
-                self.config(pt)
+                cfg = self.config(pt)
+                check_workload(cfg, force=self.force)
+                initial_state(cfg)
+                key = (cfg.model, cfg.arrangement, cfg.headway, cfg.a, cfg.dt)
+                if key not in limits:
+                    limits[key] = step_limit(cfg)
+                lim = limits[key]
+                if not lim.stable:
+                    linear = not (cfg.cap_acceleration or cfg.emergency_braking or cfg.nonnegative_speed)
+                    if linear and not self.force:
+                        raise ValueError(f"{lim.message()} (refused for linear runs: nothing bounds "
+                                         "the error; force runs it anyway)")
+                    if lim.message() not in warnings:
+                        warnings.append(lim.message())
             except ValueError as exc:
                 where = ", ".join(f"{n}={v}" for n, v in zip(grid.names, combo))
                 raise ValueError(f"{exc} (at {where})" if where else str(exc)) from None
+        self._warnings = warnings
 
     def identity(self) -> dict[str, Any]:
         return {"base": self.base.name, "law": repr(self.base.law)}
@@ -211,19 +296,42 @@ class SimulationTask(SweepTask):
         from .ring import simulate_ensemble
 
         configs = [self.config(pt) for pt in grid.points(indices)]
+        results = []
         with _KERNEL_LOCK:
-            results = simulate_ensemble(configs)
+            for batch in _batches(configs, BATCH_BYTES):  # a run's result is batch-independent
+                results += simulate_ensemble(batch)
         table = summary_table(results)
         return {v.name: np.asarray(table[v.name], dtype=v.dtype) for v in _VARIABLES}
 
 
+def _values(grid: Grid, name: str) -> list:
+    for ax in grid.axes:
+        if ax.name == name:
+            return list(ax.values)
+    return [grid.fixed_dict.get(name)]
+
+
+def _batches(configs: list[RingConfig], limit: int) -> list[list[RingConfig]]:
+    """Consecutive runs in batches of at most ``limit`` estimated bytes (at least one run each)."""
+    out: list[list[RingConfig]] = []
+    size = 0
+    for cfg in configs:
+        b = estimate_workload(cfg).bytes
+        if not out or size + b > limit:
+            out.append([])
+            size = 0
+        out[-1].append(cfg)
+        size += b
+    return out
+
+
 def simulation_sweep(out=None, *, base: CarFollowingModel | None = None, chunk: int | None = None,
                      workers: int | None = None, scheduler=None, progress=None, on_chunk=None,
-                     fresh: bool = False, **params: Any) -> SweepRun:
+                     fresh: bool = False, force: bool = False, **params: Any) -> SweepRun:
     """Run a simulation sweep: ``params`` are the grid (lists are axes, scalars fixed values).
 
-    See :class:`SimulationTask` for the parameters and :func:`stability.sweep.run_sweep` for the
-    other arguments.
+    See :class:`SimulationTask` for the parameters and ``force``, and
+    :func:`stability.sweep.run_sweep` for the other arguments.
 
     Examples
     --------
@@ -232,5 +340,6 @@ def simulation_sweep(out=None, *, base: CarFollowingModel | None = None, chunk: 
     >>> run.dataset["settled"].dims, run.computed, run.dataset.attrs["vehicles"]
     (('delay', 'seed'), 6, 32)
     """
-    return run_sweep(SimulationTask(base=base), Grid.of(**params), out, chunk=chunk, workers=workers,
-                     scheduler=scheduler, progress=progress, on_chunk=on_chunk, fresh=fresh)
+    return run_sweep(SimulationTask(base=base, force=force), Grid.of(**params), out, chunk=chunk,
+                     workers=workers, scheduler=scheduler, progress=progress, on_chunk=on_chunk,
+                     fresh=fresh)

@@ -2,7 +2,10 @@
 
 A thin layer over :func:`stability.sweep.run_sweep` with :class:`stability.sweep_stability.StabilityTask`
 (``platoon-sweep stability``) or :class:`simulate.sweep.SimulationTask` (``platoon-sweep simulate``):
-parse, call, print the summary; bad input is one line on stderr and exit code 2.
+parse, call, print the summary; bad input is one line on stderr and exit code 2 (checked before
+any work: values, options without effect at any point of the grid, and for simulations what
+``ringsim`` refuses, per point; ``--force`` lifts the size limits), Ctrl-C one line and exit
+code 130 (see :mod:`stability.sweep_executors` for the workers).
 
 Value syntax of every swept option (the option names are those of ``stabmap`` and ``ringsim``):
 ``0.35`` (one value: a fixed parameter, in the Dataset's attributes), ``0,0.35,0.8`` or
@@ -18,6 +21,10 @@ import os
 import re
 import sys
 from typing import Any, Sequence
+
+from stability.sweep_executors import caused_by_interrupt
+
+from .command import ignore_further_interrupts
 
 __all__ = ["main", "build_parser", "grid_from_args"]
 
@@ -143,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "(critical_a) and, with --a, stable and the growth rate.")
     _add_axes(st, _STABILITY, StabilityTask, "grid")
     g = st.add_argument_group("fixed")
-    g.add_argument("--delay-target", choices=["headway", "remote"], default="headway",
+    g.add_argument("--delay-target", choices=["headway", "remote"], default=None,
                    help="delay the whole headway (the paper) or only the remote vehicle's position [headway]")
     g.add_argument("--a-max", type=float, default=5.0, help="upper end of the sensitivity range, 1/s [5]")
     g.add_argument("--theta-points", type=int, default=64, help="continuum: mode angles in (0, pi] [64]")
@@ -157,8 +164,11 @@ def build_parser() -> argparse.ArgumentParser:
                                      "summarized by its metrics. The seed of a point is its --seed value.")
     _add_axes(si, _SIMULATE, SimulationTask, "grid")
     g = si.add_argument_group("fixed")
-    g.add_argument("--delay-target", choices=["headway", "remote"], default="headway",
+    g.add_argument("--delay-target", choices=["headway", "remote"], default=None,
                    help="delay the whole headway (the paper) or the remote vehicle only [headway]")
+    g.add_argument("--force", action="store_true",
+                   help="run points beyond the size limits (about 1e10 vehicle-steps or 4 GiB per run), "
+                        "or --linear runs with a time step beyond the scheme's stability limit")
     g.add_argument("--no-cap", action="store_true", help="no maximum-acceleration cap")
     g.add_argument("--no-braking", action="store_true", help="no emergency braking")
     g.add_argument("--allow-negative-speed", action="store_true", help="do not clip speeds at 0")
@@ -201,7 +211,8 @@ def grid_from_args(args: argparse.Namespace) -> dict[str, Any]:
         else:
             vals = parse_values(tokens, kind, flag)
         params[param] = vals[0] if len(vals) == 1 else vals
-    params["delay_target"] = args.delay_target
+    if args.delay_target is not None:  # only when given: it must then have an effect
+        params["delay_target"] = args.delay_target
     if args.command == "stability":
         params["a_max"] = args.a_max
         params["theta_points"] = args.theta_points
@@ -258,8 +269,12 @@ def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
     else:
         from .sweep import SimulationTask
 
-        task = SimulationTask(base=base)
+        task = SimulationTask(base=base, force=args.force)
     grid = Grid.of(**grid_from_args(args))
+    if args.command == "simulate":  # the checks (run_sweep repeats them), for the warnings
+        task.prepare(grid)
+        for msg in task.warnings:
+            print(f"{PROG}: warning: {msg}", file=sys.stderr)
     progress = None if args.quiet else Progress(PROG)
     state["out"] = args.out
 
@@ -277,8 +292,19 @@ def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
     return 0
 
 
+def _interrupted(state: dict) -> int:
+    """The one line after Ctrl-C; exit status 130."""
+    ignore_further_interrupts()
+    done = state.get("done")
+    where = f"{state['out']}.parts" if "out" in state else "the store"
+    stored = f"{done} of {state['total']} points are stored in {where}; " if done else ""
+    print(f"{PROG}: interrupted; {stored}rerun the same command to resume", file=sys.stderr)
+    return 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Console entry point; returns the exit code (2 for bad input, with one line on stderr)."""
+    """Console entry point; returns the exit code (2 for bad input, with one line on stderr;
+    130 after Ctrl-C)."""
     state: dict = {}
     try:
         return run(argv, state)
@@ -290,12 +316,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG}: error: cannot write output: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        done = state.get("done")
-        where = f"{state['out']}.parts" if "out" in state else "the store"
-        stored = f"{done} of {state['total']} points are stored in {where}; " if done else ""
-        print(f"{PROG}: interrupted; {stored}rerun the same command to resume", file=sys.stderr)
-        return 130
+        return _interrupted(state)
     except Exception as exc:  # a failed worker or chunk: one line, no traceback
+        if caused_by_interrupt(exc):  # Ctrl-C inside compiled code
+            return _interrupted(state)
         if os.environ.get("PLATOON_SWEEP_DEBUG"):
             raise
         msg = str(exc).splitlines()[0] if str(exc) else ""

@@ -30,10 +30,12 @@ Resuming
 The store lives next to the output, ``<out>.parts/<key>/``, where ``key`` is a hash of the task's
 identity (kind, base law, options), the axes with their values, the fixed parameters and the
 package version. Each finished chunk is one ``chunk-*.npz`` file holding its point indices and
-values, written to a temporary name and renamed, so a sweep killed at any moment leaves only
-whole chunks. Rerunning the same sweep skips the stored points (with any chunk size); a changed
-sweep has another key and never sees them. Deleting the ``.parts`` folder after the output is
-written loses nothing but the ability to skip.
+values (and the coordinates of its points), written to a temporary name and renamed
+(:mod:`stability.io`), so a sweep killed at any moment leaves only whole chunks. A chunk is
+trusted only if its arrays match its index (shapes, variables, coordinates); any other is
+computed again. Rerunning the same sweep skips the stored points (with any chunk size); a
+changed sweep has another key and never sees them. Deleting the ``.parts`` folder after the
+output is written loses nothing but the ability to skip.
 
 Examples
 --------
@@ -52,7 +54,6 @@ import json
 import math
 import os
 import re
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,12 +61,16 @@ from typing import Any, Callable, ClassVar, Iterable, Iterator, Mapping, Sequenc
 
 import numpy as np
 
+from .io import atomic_output, atomic_write, check_output_path
 from .sweep_executors import Dask, Processes, Serial
 
 __all__ = ["Parameter", "Variable", "Axis", "Grid", "SweepTask", "ChunkReport", "SweepRun",
-           "ChunkStore", "run_sweep", "parse_values", "default_chunk", "sweep_key"]
+           "ChunkStore", "run_sweep", "parse_values", "default_chunk", "sweep_key", "NETCDF_SUFFIXES"]
 
 _STORE_SUFFIX = ".parts"
+
+#: File names a sweep's NetCDF output may have.
+NETCDF_SUFFIXES = (".nc", ".nc4", ".h5")
 
 
 # -- parameters, variables, grids ---------------------------------------------------------------
@@ -515,10 +520,15 @@ def sweep_key(task: SweepTask, grid: Grid) -> str:
 class ChunkStore:
     """Finished chunks of one sweep: ``<root>/<key>/chunk-FIRST-COUNT.npz`` plus ``sweep.json``.
 
-    Every file holds ``index`` (flat point indices) and one array per variable. Files are
-    written under a temporary name and renamed, so a crash leaves whole chunks only. One sweep
-    at a time per store (two processes filling the same store could compute a point twice;
-    the values would agree).
+    Every file holds ``index`` (flat point indices), one array per variable and, when the store
+    knows its grid, the coordinate values of its points (``coord.<axis>``, as ``repr`` strings).
+    Files are written atomically (:func:`stability.io.atomic_output`), so a crash leaves whole
+    chunks only. A stored chunk is trusted only if it matches its index: readable, ``index``
+    one-dimensional, distinct and in range, every variable present with one row per point (and
+    the right number of dimensions and kind of values), and the coordinates equal to the grid's
+    at those points. Any other chunk is deleted, so its points are computed again. One sweep at
+    a time per store (two processes filling the same store could compute a point twice; the
+    values would agree).
 
     Parameters
     ----------
@@ -528,15 +538,33 @@ class ChunkStore:
         :func:`sweep_key` of the sweep.
     description : dict, optional
         Written to ``sweep.json`` for people (and checked against an existing one).
+    grid : Grid, optional
+        The prepared grid: chunks are validated against it and record their coordinates.
+    variables : list of Variable, optional
+        The task's variables (validated when given).
     """
 
-    def __init__(self, root: str | os.PathLike, key: str, description: Mapping | None = None) -> None:
+    def __init__(self, root: str | os.PathLike, key: str, description: Mapping | None = None,
+                 *, grid: "Grid | None" = None, variables: Sequence[Variable] | None = None) -> None:
         self.root = Path(root)
         self.key = key
         self.path = self.root / key
         self.description = dict(description or {})
+        self.grid = grid
+        self.variables = list(variables) if variables is not None else None
+        self._created: list[Path] = []
 
     def open(self, fresh: bool = False) -> "ChunkStore":
+        """Create the store, or check an existing one (``fresh``: empty it first).
+
+        Raises
+        ------
+        ValueError
+            ``sweep.json`` is damaged (unreadable): rerun with ``fresh=True``.
+        RuntimeError
+            ``sweep.json`` describes another sweep.
+        """
+        self._created = [p for p in (self.root, self.path) if not p.exists()]
         self.path.mkdir(parents=True, exist_ok=True)
         for tmp in self.path.glob("*.tmp"):  # leftovers of a killed writer
             tmp.unlink(missing_ok=True)
@@ -545,9 +573,18 @@ class ChunkStore:
                 f.unlink(missing_ok=True)
         meta = self.path / "sweep.json"
         text = json.dumps({"key": self.key, **self.description}, indent=1, sort_keys=True)
-        if not meta.exists():
-            _atomic_write(meta, text.encode())
-        elif self.description and _strip(json.loads(meta.read_text())) != _strip(json.loads(text)):
+        if fresh or not meta.exists():
+            atomic_write(meta, text)  # under fresh, a damaged one is replaced too
+            return self
+        try:
+            stored = json.loads(meta.read_text())
+            if not isinstance(stored, dict):
+                raise ValueError("not a JSON object")
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"store {self.path}: sweep.json is damaged "
+                             f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}): "
+                             "rerun with --fresh to recompute the sweep") from None
+        if self.description and _strip(stored) != _strip(json.loads(text)):
             raise RuntimeError(f"store {self.path} holds another sweep under the same key")
         return self
 
@@ -558,16 +595,42 @@ class ChunkStore:
         try:
             with np.load(f, allow_pickle=False) as data:
                 return {k: data[k] for k in data.files}
-        except Exception:  # unreadable (not ours, or damaged outside our atomic writes): redo it
-            f.unlink(missing_ok=True)
+        except Exception:  # unreadable (not ours, or damaged outside our atomic writes)
             return None
 
+    def _problem(self, d: Mapping[str, np.ndarray]) -> str | None:
+        """Why a chunk's arrays do not match its index (``None``: they do)."""
+        idx = d.get("index")
+        if idx is None or idx.ndim != 1 or idx.size == 0 or idx.dtype.kind not in "iu":
+            return "no one-dimensional integer index"
+        if np.unique(idx).size != idx.size:
+            return "repeated point indices"
+        if self.grid is not None:
+            if idx.min() < 0 or idx.max() >= self.grid.size:
+                return "point indices out of range"
+            for name, want in _coordinates(self.grid, idx).items():
+                got = d.get(f"coord.{name}")
+                if got is None or got.shape != want.shape or not np.array_equal(got, want):
+                    return f"coordinates of {name!r} differ from the grid's"
+        for v in self.variables or ():
+            arr = d.get(v.name)
+            if arr is None:
+                return f"no variable {v.name!r}"
+            if arr.ndim != (2 if v.extra else 1) or arr.shape[0] != idx.size:
+                return f"variable {v.name!r} has shape {arr.shape} for {idx.size} points"
+            if arr.dtype.kind not in _KINDS[np.dtype(v.dtype).kind]:
+                return f"variable {v.name!r} has values of type {arr.dtype}, expected {v.dtype}"
+        return None
+
     def chunks(self) -> Iterator[dict[str, np.ndarray]]:
-        """Every stored chunk's arrays (``index`` and the variables)."""
+        """Every stored chunk's arrays (``index`` and the variables) that can be trusted; the
+        others are deleted (their points count as not done)."""
         for f in self._files():
             d = self._read(f)
-            if d is not None and "index" in d:
-                yield d
+            if d is None or self._problem(d) is not None:
+                f.unlink(missing_ok=True)
+                continue
+            yield d
 
     def done(self, size: int) -> np.ndarray:
         """Boolean mask of the stored points among ``size``."""
@@ -578,11 +641,39 @@ class ChunkStore:
         return mask
 
     def write(self, indices: np.ndarray, values: Mapping[str, np.ndarray]) -> Path:
+        """Store one finished chunk (atomically)."""
         idx = np.asarray(indices, dtype=np.int64)
         f = self.path / f"chunk-{int(idx[0]):010d}-{idx.size:06d}.npz"
-        buf = _npz_bytes({"index": idx, **values})
-        _atomic_write(f, buf)
+        arrays = {"index": idx, **values}
+        if self.grid is not None:
+            arrays.update({f"coord.{k}": v for k, v in _coordinates(self.grid, idx).items()})
+        atomic_write(f, _npz_bytes(arrays))
         return f
+
+    def discard_if_empty(self) -> None:
+        """Remove what :meth:`open` created if no chunk was stored (a run that failed first)."""
+        if not self._created or self._files():
+            return
+        for f in (self.path / "sweep.json", *self.path.glob("*.tmp")):
+            f.unlink(missing_ok=True)
+        for folder in (self.path, self.root):
+            if folder in self._created:
+                with contextlib.suppress(OSError):  # not empty: someone else's files stay
+                    folder.rmdir()
+        self._created = []
+
+
+#: Kinds of stored values accepted for a variable of each declared kind.
+_KINDS = {"f": "f", "i": "iu", "u": "iu", "b": "b", "U": "U", "S": "S"}
+
+
+def _coordinates(grid: Grid, indices: np.ndarray) -> dict[str, np.ndarray]:
+    """The axis values of the points ``indices`` as ``repr`` strings (exact, pickle-free)."""
+    if not grid.axes:
+        return {}
+    multi = np.unravel_index(np.asarray(indices, dtype=np.int64), grid.shape)
+    return {ax.name: np.array([repr(ax.values[int(m)]) for m in pos], dtype=str)
+            for ax, pos in zip(grid.axes, multi)}
 
 
 class _MemoryStore:
@@ -604,6 +695,9 @@ class _MemoryStore:
     def write(self, indices, values):
         self._data.append({"index": np.asarray(indices, dtype=np.int64), **values})
 
+    def discard_if_empty(self) -> None:
+        pass
+
 
 def _strip(d: Mapping) -> dict:
     return {k: v for k, v in d.items() if k != "key"}
@@ -615,18 +709,6 @@ def _npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
     bio = io.BytesIO()
     np.savez(bio, **arrays)
     return bio.getvalue()
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
 
 def default_chunk(points: int, slots: int, cap: int) -> int:
@@ -661,8 +743,9 @@ def run_sweep(
     grid : Grid
         Axes and fixed parameters (validated and completed with defaults here).
     out : path, optional
-        NetCDF file to write (``engine="h5netcdf"``); its chunk store is ``<out>.parts/``.
-        Without it, nothing is stored and nothing can be resumed.
+        NetCDF file to write (``engine="h5netcdf"``; a name ending in ``.nc``, ``.nc4`` or
+        ``.h5``), atomically: it appears whole or not at all. Its chunk store is
+        ``<out>.parts/``. Without it, nothing is stored and nothing can be resumed.
     chunk : int, optional
         Points per chunk; default :func:`default_chunk` (about four chunks per worker).
     workers : int, optional
@@ -685,9 +768,11 @@ def run_sweep(
     Raises
     ------
     ValueError
-        A bad parameter value (before any work starts).
+        A bad parameter value or output path (before any work starts), or a damaged
+        ``sweep.json`` in the store (``fresh=True`` replaces it).
     KeyboardInterrupt
-        Passed on after the workers are stopped; the stored chunks remain.
+        Passed on after the workers are stopped; the stored chunks remain. A run that stopped
+        (for any reason) before storing its first chunk removes the store folder it created.
 
     Examples
     --------
@@ -703,20 +788,29 @@ def run_sweep(
         raise ValueError(f"workers {workers!r}: expected an integer >= 1")
     if chunk is not None and (isinstance(chunk, bool) or int(chunk) != chunk or chunk < 1):
         raise ValueError(f"chunk {chunk!r}: expected an integer >= 1 (points per chunk)")
+    path = None if out is None else check_output_path(out, NETCDF_SUFFIXES)
     grid = task.prepare(grid)
     variables = task.variables(grid)
     key = sweep_key(task, grid)
-    path = None if out is None else Path(out)
     if path is not None:
-        if not path.parent.is_dir():
-            raise ValueError(f"output {str(path)!r}: folder {str(path.parent)!r} does not exist")
-        if path.is_dir():
-            raise ValueError(f"output {str(path)!r} is a folder: expected a file name like sweep.nc")
-        store: ChunkStore | _MemoryStore = ChunkStore(path.with_name(path.name + _STORE_SUFFIX), key,
-                                                      _describe(task, grid))
+        store: ChunkStore | _MemoryStore = ChunkStore(
+            path.with_name(path.name + _STORE_SUFFIX), key, _describe(task, grid),
+            grid=grid, variables=variables)
     else:
         store = _MemoryStore()
     store.open(fresh=fresh)
+    try:
+        return _run(task, grid, variables, key, store, path, chunk, workers, scheduler, progress,
+                    on_chunk)
+    except BaseException:
+        with contextlib.suppress(OSError):  # never hide the failure itself
+            store.discard_if_empty()  # a run that stored nothing leaves no empty store behind
+        raise
+
+
+def _run(task, grid, variables, key, store, path, chunk, workers, scheduler, progress,
+         on_chunk) -> SweepRun:
+    """:func:`run_sweep` once the store is open."""
     total = grid.size
     done = store.done(total)
     skipped = int(done.sum())
@@ -754,14 +848,8 @@ def run_sweep(
         elapsed = time.perf_counter() - tic
     ds = _assemble(task, grid, variables, store, key)
     if path is not None:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-        os.close(fd)
-        try:
+        with atomic_output(path, suffix_check=NETCDF_SUFFIXES) as tmp:
             ds.to_netcdf(tmp, engine="h5netcdf")
-            os.replace(tmp, path)
-        finally:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
     return SweepRun(ds, path, getattr(store, "path", None), key, total, computed, skipped,
                     chunks_done, elapsed, label, task.unit)
 

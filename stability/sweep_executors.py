@@ -11,6 +11,18 @@ Every chunk is evaluated with one BLAS thread (``threadpoolctl``): multithreaded
 changes the last bits of eigenvalues with the thread count, and one thread makes every executor
 agree bit for bit. Worker processes also get one numba/OpenMP thread each: the parallelism is
 across chunks.
+
+Ctrl-C
+------
+Only the calling process handles Ctrl-C. Local workers are spawned with ``SIGINT`` blocked
+and then ignore it (as the resource tracker of ``multiprocessing`` does), so a Ctrl-C sent to the
+whole process group by a terminal does not print a traceback from every worker; the caller
+stops them (``terminate``) and waits for the pool to wind down, with further Ctrl-C deferred
+until it has, so that nothing is left for the interpreter's exit to wait on (a second Ctrl-C
+there printed ``Exception ignored in: <module 'threading'> ... KeyboardInterrupt``). An
+interruption that reaches compiled code surfaces as a ``SystemError`` caused by the
+``KeyboardInterrupt`` (numba); :func:`evaluate_chunk` turns it back into a
+``KeyboardInterrupt`` (:func:`caused_by_interrupt`).
 """
 
 from __future__ import annotations
@@ -20,6 +32,7 @@ import contextlib
 import itertools
 import multiprocessing
 import os
+import signal
 import threading
 from typing import TYPE_CHECKING, Any, Iterator
 
@@ -28,7 +41,7 @@ import numpy as np
 if TYPE_CHECKING:
     from .sweep import Grid, SweepTask
 
-__all__ = ["Serial", "Processes", "Dask", "evaluate_chunk"]
+__all__ = ["Serial", "Processes", "Dask", "evaluate_chunk", "caused_by_interrupt"]
 
 _LOADED: dict[str, tuple] = {}
 _POOL_TASK: list[tuple[str, bytes]] = []
@@ -45,14 +58,49 @@ def _load(key: str, blob: bytes) -> tuple:
     return hit
 
 
+def caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` is, or was caused by, a ``KeyboardInterrupt`` (Ctrl-C).
+
+    Compiled code interrupted by Ctrl-C raises ``SystemError: ... returned a result with an
+    exception set``, with the ``KeyboardInterrupt`` as its cause.
+
+    Examples
+    --------
+    >>> try:
+    ...     try:
+    ...         raise KeyboardInterrupt
+    ...     except KeyboardInterrupt as ki:
+    ...         raise SystemError("returned a result with an exception set") from ki
+    ... except SystemError as exc:
+    ...     caused_by_interrupt(exc), caused_by_interrupt(ValueError("x"))
+    (True, False)
+    """
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def evaluate_chunk(task: "SweepTask", grid: "Grid", indices: np.ndarray) -> dict[str, np.ndarray]:
-    """``task.evaluate`` with one BLAS thread, its output checked against the task's variables."""
+    """``task.evaluate`` with one BLAS thread, its output checked against the task's variables.
+
+    An exception caused by Ctrl-C (see :func:`caused_by_interrupt`) is raised as the
+    ``KeyboardInterrupt`` it is.
+    """
     from threadpoolctl import threadpool_limits
 
     # One BLAS thread everywhere: multithreaded LAPACK changes the last bits of eigenvalues
     # (so of growth rates) with the thread count; with one thread every executor agrees.
-    with threadpool_limits(limits=1, user_api="blas"):
-        values = task.evaluate(grid, indices)
+    try:
+        with threadpool_limits(limits=1, user_api="blas"):
+            values = task.evaluate(grid, indices)
+    except Exception as exc:
+        if caused_by_interrupt(exc):
+            raise KeyboardInterrupt from exc
+        raise
     for var in task.variables(grid):
         arr = values.get(var.name)
         if arr is None or len(arr) != len(indices):
@@ -72,6 +120,11 @@ def _worker_setup() -> None:
 
 
 def _pool_init(key: str, blob: bytes) -> None:
+    # Ctrl-C is the caller's to handle: the worker started with SIGINT blocked (see
+    # _single_threaded_children); ignore it from now on, dropping any pending one
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     _POOL_TASK[:] = [(key, blob)]
     _worker_setup()
 
@@ -95,18 +148,46 @@ _ENV_LOCK = threading.Lock()
 @contextlib.contextmanager
 def _single_threaded_children():
     """Spawned children inherit one-thread BLAS/OpenMP/numba settings (as Dask's nanny gives
-    its workers); the parent's environment is restored afterwards."""
+    its workers) and a blocked ``SIGINT`` (so a Ctrl-C during their start-up is not theirs);
+    the parent's environment and signal mask are restored afterwards (a Ctrl-C meanwhile is
+    delivered then)."""
     with _ENV_LOCK:
         old = {k: os.environ.get(k) for k in _ONE_THREAD_ENV}
         os.environ.update({k: "1" for k in _ONE_THREAD_ENV})
+        mask = None
+        if hasattr(signal, "pthread_sigmask"):
+            mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             yield
         finally:
+            if mask is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
             for k, v in old.items():
                 if v is None:
                     os.environ.pop(k, None)
                 else:
                     os.environ[k] = v
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Hold Ctrl-C back while the workers wind down; raise it afterwards if one came.
+
+    Only the main thread can set signal handlers; elsewhere this does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught and callable(previous):
+        previous(signal.SIGINT, None)
+    elif caught and previous == signal.SIG_DFL:
+        raise KeyboardInterrupt
 
 
 class Serial:
@@ -165,13 +246,25 @@ class Processes:
     def __exit__(self, exc_type, exc, tb):
         if self.pool is None:
             return False
-        if exc_type is not None:  # interrupted or failed: do not wait for running chunks
-            for proc in list(getattr(self.pool, "_processes", {}).values()):
+        if exc_type is None:
+            self.pool.shutdown(wait=True)
+            return False
+        # interrupted or failed: stop the running chunks, then wait until the pool's threads
+        # and processes are gone, so that the interpreter's exit has nothing left to join
+        with _sigint_deferred():
+            procs = list((getattr(self.pool, "_processes", None) or {}).values())
+            for proc in procs:
                 with contextlib.suppress(Exception):
                     proc.terminate()
+            manager = getattr(self.pool, "_executor_manager_thread", None)
             self.pool.shutdown(wait=False, cancel_futures=True)
-        else:
-            self.pool.shutdown(wait=True)
+            for proc in procs:
+                with contextlib.suppress(Exception):
+                    proc.join(timeout=5)
+                    if proc.is_alive():
+                        proc.kill()
+            if manager is not None:  # bounded: Ctrl-C is held back meanwhile
+                manager.join(timeout=10)
         return False
 
 
@@ -225,10 +318,11 @@ class Dask:
     def __exit__(self, exc_type, exc, tb):
         if self.client is None:
             return False
-        with contextlib.suppress(Exception):
-            if exc_type is not None:
-                self.client.cancel([f for f in self.futures if not f.done()])
-        if self.own:
+        with _sigint_deferred():  # a second Ctrl-C must not leave the client half closed
             with contextlib.suppress(Exception):
-                self.client.close()
+                if exc_type is not None:
+                    self.client.cancel([f for f in self.futures if not f.done()])
+            if self.own:
+                with contextlib.suppress(Exception):
+                    self.client.close()
         return False

@@ -21,6 +21,7 @@ the sampled mode angles (``stable`` includes the exact limit ``theta -> 0+``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Iterable
 
@@ -33,9 +34,12 @@ from .linear import LinearRing
 from .maps import StabilityPoint, continuum_modes, stability_map
 from .platoon import CONNECTIONS, PlatoonModel
 from .roots import rightmost_root, ring_modes
+from .symbols import p as p_sym
+from .symbols import tau_b, tau_f
 from .sweep import Grid, Parameter, SweepRun, SweepTask, Variable, run_sweep
 
-__all__ = ["StabilityTask", "stability_sweep", "MODEL_PARAMETERS"]
+__all__ = ["StabilityTask", "stability_sweep", "MODEL_PARAMETERS", "unused_model_options",
+           "check_model_effects", "explicit_parameters"]
 
 
 def _p(*args, **kw) -> Parameter:
@@ -72,6 +76,110 @@ _PARAMETERS: dict[str, Parameter] = {
     "theta_points": _p("theta_points", int, 64, "1", "continuum: mode angles in (0, pi]",
                        sweepable=False, minimum=2),
 }
+
+
+def unused_model_options(model: PlatoonModel, arrangement: Arrangement,
+                         delay_noise: bool = False) -> dict[str, str]:
+    """The model's options that have no effect on this ring, each with the reason.
+
+    Keys among ``"p"``, ``"delay"``, ``"delay_bwd"``, ``"delay_noise"``, ``"delay_target"``:
+    ``p`` acts only on two-way leaders with a CAV platoon behind them, the communication
+    delays and their noise only on communication links (a forward link needs a CAV platoon
+    ahead; ``delay`` also sets the backward delay unless ``delay_bwd`` is given), and the delay
+    target only where a link has a delay (``delay_noise``: the delays are random). The
+    commands and the sweeps refuse an option given explicitly that has no effect (a sweep: at
+    no point of its grid).
+
+    Examples
+    --------
+    >>> sorted(unused_model_options(PlatoonModel("none"), Arrangement.uniform(4)))
+    ['delay', 'delay_bwd', 'delay_noise', 'delay_target', 'p']
+    >>> sorted(unused_model_options(PlatoonModel("front", delay=0.5), Arrangement.uniform(4)))
+    ['delay_bwd', 'p']
+    """
+    terms = [t for law in model.laws(arrangement) for t in law.terms]
+    fwd = any(t.delay == tau_f for t in terms)
+    bwd = any(t.delay == tau_b for t in terms)
+    uses_p = any(t.weight.has(p_sym) for t in terms)
+    conn = model.connection
+    out: dict[str, str] = {}
+    why = (f"the {conn!r} model has no communication between platoons" if conn in ("ovm", "none")
+           else f"arrangement {arrangement.label!r} has no connected platoons to communicate")
+    if not uses_p:
+        out["p"] = ("only the two-way connection uses p" if conn != "twoway" else
+                    f"no platoon of arrangement {arrangement.label!r} has a connected platoon behind it")
+    if not (fwd or (bwd and model.delay_bwd is None)):
+        out["delay"] = why
+    if not bwd:
+        out["delay_bwd"] = (why if not fwd else
+                            "only the two-way connection has backward links" if conn != "twoway" else
+                            f"no platoon of arrangement {arrangement.label!r} has a connected platoon behind it")
+    if not (fwd or bwd):
+        out["delay_noise"] = why
+    delayed = (fwd and model.tau_f > 0) or (bwd and model.tau_b > 0) or \
+        ((fwd or bwd) and delay_noise)
+    if not delayed:
+        out["delay_target"] = "no communication link has a delay"
+    return out
+
+
+def explicit_parameters(grid: Grid, given: set[str]) -> set[str]:
+    """The parameters of ``given`` that are axes of ``grid`` or fixed at a value other than
+    their default (:data:`MODEL_PARAMETERS` and the task's own parameters alike)."""
+    fixed = grid.fixed_dict
+    out = set()
+    for name in given:
+        p = _PARAMETERS.get(name)
+        if name in grid.names or p is None or fixed.get(name, p.default) != p.default:
+            out.add(name)
+    return out
+
+
+def check_model_effects(grid: Grid, given: set[str], noise_kinds: Iterable[str] = ("none",)) -> None:
+    """Refuse a model option given explicitly that has no effect at any point of a sweep.
+
+    Parameters
+    ----------
+    grid : Grid
+        The prepared grid (every model parameter present, as an axis or fixed).
+    given : set of str
+        The parameters the caller gave (before defaults were filled in). One counts only as an
+        axis or with a value other than its default, so that preparing a prepared grid (which
+        holds every default) again is harmless.
+    noise_kinds : iterable of str
+        The delay-noise kinds of the sweep (``"none"``: constant delays).
+
+    Raises
+    ------
+    ValueError
+        ``"p: no effect at any point of the sweep (only the two-way connection uses p)"`` and
+        the like (see :func:`unused_model_options`).
+    """
+    from itertools import islice, product
+
+    given = explicit_parameters(grid, given)
+    names = [n for n in ("p", "delay", "delay_bwd", "delay_target") if n in given]
+    kinds = set(noise_kinds)
+    if "delay_noise" in given and kinds != {"none"}:
+        names.append("delay_noise")
+    if not names:
+        return
+    cells = _check_model_values(grid)
+    combos = product(_values(grid, "connection"), cells, _values(grid, "delay"),
+                     _values(grid, "delay_bwd"), sorted(kinds))
+    reasons: dict[str, str] = {}
+    effective: set[str] = set()
+    for conn, cell, delay, delay_bwd, kind in islice(combos, 4096):
+        model = PlatoonModel(conn, delay=delay, delay_bwd=delay_bwd)
+        unused = unused_model_options(model, cell, kind != "none")
+        for n in names:
+            if n in unused:
+                reasons.setdefault(n, unused[n])
+            else:
+                effective.add(n)
+    for n in names:
+        if n not in effective and n in reasons:
+            raise ValueError(f"{n}: no effect at any point of the sweep ({reasons[n]})")
 
 
 def _arrangement_defaults(task: SweepTask, given: set[str]) -> dict[str, Any]:
@@ -194,13 +302,19 @@ class StabilityTask(SweepTask):
         if self.base.ovf is not None:
             lo, hi = self.base.ovf.sensitive_range
             for h in _values(grid, "h"):
+                if not math.isfinite(h):  # (coerce refuses these; a direct call may not)
+                    raise ValueError(f"h {h!r}: expected a finite number")
                 if not self.base.slope(h) > 1e-9:
                     raise ValueError(f"h {h:g}: expected {lo:g} < h < {hi:g} m (V'(h) = 0 there: the "
                                      "OVF is flat, the equilibrium degenerate)")
 
     def prepare(self, grid: Grid) -> Grid:
-        return super().prepare(_normalize_arrangements(grid) if "arrangement" in grid.given()
-                               else grid)
+        """The grid validated and completed; also refuses model options without effect
+        (:func:`check_model_effects`)."""
+        given = grid.given()
+        out = super().prepare(_normalize_arrangements(grid) if "arrangement" in given else grid)
+        check_model_effects(out, given)
+        return out
 
     def identity(self) -> dict[str, Any]:
         b = self.base

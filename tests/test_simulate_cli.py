@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -80,3 +81,166 @@ def test_bad_input_is_one_line_and_exit_code_2(args, match):
 def test_list_scenarios():
     proc = run("--list-scenarios")
     assert proc.returncode == 0 and "segregated-N6-h30" in proc.stdout
+
+
+# -- bad input, limits and options without effect: one line, exit status 2, nothing run --------
+def _main(argv, capsys):
+    from simulate.cli import main
+
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own errors, as the console script sees them
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (["--T", "1e12"], r"1\.2e\+15 vehicle-steps .* above the limit of 1e\+10.*--force"),
+        (["--dt", "1e-9"], r"vehicle-steps \(120 vehicles x 4e\+12 steps\).*limit"),
+        (["--dt", "0"], "dt > 0"),
+        (["--dt", "1e-320", "--T", "10"], "not a finite number of steps"),
+        (["--T", "nan"], "argument --T: expected a finite number, got 'nan'"),
+        (["--a", "inf"], "argument --a: expected a finite number, got 'inf'"),
+        (["--L=-inf"], "argument --L: expected a finite number"),
+        (["--save-interval", "inf"], "argument --save-interval: expected a finite number"),
+        (["--delay-noise-hold", "nan"], "argument --delay-noise-hold: expected a number, got 'nan'"),
+        (["--ovf", "7,37,inf"], "argument --ovf: expected three finite numbers"),
+        (["--N", "1000"], "arrangement '1000' has 1000 vehicles per cell, more than the 120 vehicles"),
+        (["--vehicles", "12000", "--L", "264000", "--save-interval", "0.1"],
+         r"about 10.7 GiB of memory \(4e\+04 stored frames .* limit of 4 GiB: use a coarser --save-interval.*--force"),
+        (["--vehicles", "10000000", "--L", "1e9", "--T", "10"], r"GiB of memory .* use fewer --vehicles"),
+        (["--vehicles", "1000000000000", "--L", "1e20"], "vehicle-steps"),
+        (["--p", "0.5", "--model", "none"], "--p has no effect: only the two-way connection uses p"),
+        (["--p", "0.5", "--model", "front"], "--p has no effect"),
+        (["--delay", "0.3", "--model", "ovm"], "--delay has no effect: the 'ovm' model has no communication"),
+        (["--delay", "0.3"], "--delay has no effect"),
+        (["--delay-bwd", "0.3", "--model", "front"], "--delay-bwd has no effect"),
+        (["--delay-noise", "uniform", "--model", "none"], "--delay-noise has no effect"),
+        (["--delay-noise-scale", "0.5"], "--delay-noise-scale has no effect without --delay-noise"),
+        (["--delay-target", "remote", "--model", "twoway"], "--delay-target has no effect"),
+        (["--N", "4", "--arrangement", "4,1"], "either --N or --arrangement"),
+        (["--a-max", "2", "--no-cap"], "--a-max has no effect with --no-cap"),
+        (["--a-brake=-9", "--linear"], "--a-brake has no effect with --linear"),
+        (["--plot-format", "pdf"], "--plot-format has no effect without --plot"),
+        (["--plot", "x", "--plot-every", "0"], "--plot-every 0: expected an integer >= 1"),
+        (["--scenario", "none-N2", "--N", "3"], "--scenario none-N2 sets .*--N cannot be given with it"),
+        (["--scenario", "twoway-N4-td0.8", "--delay", "0.5"], "--scenario twoway-N4-td0.8 .*--delay"),
+        (["--scenario", "twoway-N2", "--p", "0.5"], "--scenario twoway-N2 .*--p"),
+        (["--scenario", "twoway-N4-td0.6+rd", "--delay-noise", "none"], "--delay-noise cannot"),
+        (["--perturbation", "9"], "overlapping vehicles in the initial state: .* vehicle length 5 m"),
+        (["--vehicles", "120", "--L", "700"], "overlapping vehicles"),
+        (["--a", "25", "--linear"], r"beyond the explicit scheme's stability limit: c dt = 2\.5 >= 2.*--force"),
+        (["--out", "run.txt"], "output 'run.txt': expected a file name ending in .npz"),
+    ],
+)
+def test_bad_values_are_refused_before_any_work(args, match, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = _main([*args, "--no-progress"], capsys)
+    assert code == 2 and out == "", (code, out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ringsim: error: "), err
+    assert re.search(match, lines[0]), lines[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_output_paths_are_checked_before_the_run(tmp_path, capsys):
+    fifo = tmp_path / "pipe.npz"
+    os.mkfifo(fifo)
+    (tmp_path / "fig-speeds.png").mkdir()
+    cases = [(["--out", str(tmp_path)], "is a folder"), (["--out", str(fifo)], "is a FIFO"),
+             (["--out", str(tmp_path / "no" / "r.npz")], "does not exist"),
+             (["--plot", str(tmp_path / "fig")], "fig-speeds.png' is a folder"),
+             (["--plot", str(tmp_path / "no" / "fig")], "does not exist")]
+    for args, match in cases:
+        # --T 1e9 would be refused as too long: the path is refused first, before anything else
+        code, out, err = _main([*args, "--T", "4000"], capsys)
+        assert code == 2 and match in err and len(err.strip().splitlines()) == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig-speeds.png", "pipe.npz"]
+
+
+def test_a_failed_output_leaves_every_target_as_it_was(tmp_path, capsys, monkeypatch):
+    """The --out file and the figures are written all or nothing."""
+    import errno
+
+    import simulate.plot as plot
+
+    out = tmp_path / "run.npz"
+    out.write_bytes(b"an earlier run")
+
+    def full_disk(result, ax):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(plot, "plot_speed_range", full_disk)
+    code, _, err = _main(["--T", "20", "--out", str(out), "--plot", str(tmp_path / "fig")], capsys)
+    assert code == 2 and "cannot write output" in err and "No space left" in err
+    assert out.read_bytes() == b"an earlier run"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.npz"]  # no figure, no *.tmp
+    monkeypatch.undo()
+    code, _, err = _main(["--T", "20", "--out", str(out), "--plot", str(tmp_path / "fig")], capsys)
+    assert code == 0, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "fig-headways.png", "fig-spacetime.png", "fig-speeds.png", "run.npz"]
+    assert load_npz(out)["t"][-1] == 20.0
+
+
+def test_limits_are_lifted_by_force(capsys, monkeypatch):
+    import simulate.limits as limits
+
+    monkeypatch.setattr(limits, "MAX_VEHICLE_STEPS", 1000)
+    code, _, err = _main(["--T", "20", "--vehicles", "30", "--L", "660"], capsys)
+    assert code == 2 and "above the limit of 1e+03" in err
+    code, out, err = _main(["--T", "20", "--vehicles", "30", "--L", "660", "--force"], capsys)
+    assert code == 0 and err == "" and "settled" in out
+
+
+def test_time_step_beyond_the_stability_limit_warns_or_is_refused(capsys):
+    # nonlinear (the default): one warning line, then the run
+    code, out, err = _main(["--a", "25", "--T", "100", "--format", "json"], capsys)
+    lines = err.strip().splitlines()
+    assert code == 0 and len(lines) == 1, err
+    assert lines[0].startswith("ringsim: warning: time step dt = 0.1 s is beyond") and "dt < 0.08 s" in lines[0]
+    assert json.loads(out)["finite"] is True
+    # below the limit: nothing
+    code, out, err = _main(["--a", "19", "--T", "20", "--linear"], capsys)
+    assert code == 0 and err == ""
+
+
+def test_a_non_finite_state_ends_the_run(capsys):
+    code, out, err = _main(["--a", "25", "--linear", "--force", "--T", "400", "--format", "json"], capsys)
+    assert code == 1, err
+    summary = json.loads(out)
+    assert summary["finite"] is False and summary["settled"] is False
+    assert summary["settling_time"] is None and 0 < summary["nonfinite_time"] < 400
+    for key in ("final_headway_std", "final_spread", "min_speed", "braking_events", "collisions"):
+        assert key in summary  # the existing keys stay
+    lines = err.strip().splitlines()
+    assert len(lines) == 2 and lines[0].startswith("ringsim: warning: ")
+    assert lines[1].startswith("ringsim: error: the state became non-finite") and "Traceback" not in err
+    code, out, _ = _main(["--a", "25", "--linear", "--force", "--T", "400"], capsys)
+    assert code == 1 and "the state became non-finite at t = " in out
+
+
+def test_ctrl_c_is_one_line_and_exit_status_130():
+    import signal
+    import time
+
+    code = ("import sys, simulate.cli; print('ready', flush=True); "
+            "sys.exit(simulate.cli.main(['--T', '40000', '--vehicles', '1200', '--L', '26400']))")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(1.0)
+        for _ in range(5):  # as a terminal does: to the process group, and more than once
+            os.killpg(proc.pid, signal.SIGINT)
+            time.sleep(0.02)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines() == ["ringsim: interrupted"], err

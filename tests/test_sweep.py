@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -291,3 +292,172 @@ def test_task_pickles_without_its_caches():
     # simulator finds their source and loads its compiled kernels from the disk cache
     assert "_partials" not in copy.base.__dict__ and repr(copy.base.law) == repr(t.base.law)
     assert dataclasses.fields(copy)[0].name == "base"
+
+
+# -- the store trusts only chunks that match their index ----------------------------------------
+STORE_KW = dict(connection="none", N=[2, 3, 4], h=22.0, ring_vehicles=24, growth_rate=False,
+                workers=1, chunk=1)
+
+
+def _chunk_files(run):
+    return sorted(run.store.glob("chunk-*.npz"))
+
+
+def _rewrite(path, change):
+    with np.load(path) as f:
+        data = {k: f[k] for k in f.files}
+    change(data)
+    with open(path, "wb") as fh:
+        np.savez(fh, **data)
+
+
+@pytest.mark.parametrize("change", [
+    pytest.param(lambda d: d.update(critical_a=d["critical_a"][:0]), id="wrong-length"),
+    pytest.param(lambda d: d.update(stable_lo=d["stable_lo"].ravel()), id="wrong-dimensions"),
+    pytest.param(lambda d: d.pop("theorem"), id="missing-variable"),
+    pytest.param(lambda d: d.update({"coord.N": np.array(["7"])}), id="wrong-coordinates"),
+    pytest.param(lambda d: d.pop("coord.N"), id="no-coordinates"),
+    pytest.param(lambda d: d.update(index=np.array([99])), id="index-out-of-range"),
+    pytest.param(lambda d: d.update(index=np.array([[1]])), id="index-not-flat"),
+    pytest.param(lambda d: d.update(n_intervals=d["n_intervals"].astype(float)), id="wrong-kind"),
+])
+def test_a_chunk_that_does_not_match_its_index_is_recomputed(tmp_path, change):
+    out = tmp_path / "s.nc"
+    run = stability_sweep(out, **STORE_KW)
+    files = _chunk_files(run)
+    assert len(files) == 3
+    _rewrite(files[1], change)
+    again = stability_sweep(out, **STORE_KW)
+    assert (again.computed, again.skipped) == (1, 2)
+    assert again.dataset.identical(run.dataset)
+    assert xr.load_dataset(out, engine="h5netcdf").identical(run.dataset)
+
+
+def test_a_chunk_of_another_grid_is_not_trusted(tmp_path):
+    """Coordinates are stored with the values: a chunk copied from a sweep with the same shape
+    but other values (under this sweep's key) is recomputed."""
+    a = stability_sweep(tmp_path / "a.nc", **STORE_KW)
+    b = stability_sweep(tmp_path / "b.nc", **{**STORE_KW, "N": [6, 8, 12]})
+    for fa, fb in zip(_chunk_files(a), _chunk_files(b)):
+        fa.write_bytes(fb.read_bytes())  # same index, other N
+    again = stability_sweep(tmp_path / "a.nc", **STORE_KW)
+    assert again.computed == 3 and again.dataset.identical(a.dataset)
+
+
+def test_a_damaged_sweep_json(tmp_path):
+    out = tmp_path / "s.nc"
+    run = stability_sweep(out, **STORE_KW)
+    meta = run.store / "sweep.json"
+    meta.write_text('{"key": "trunc')
+    with pytest.raises(ValueError, match=r"sweep.json is damaged .*--fresh"):
+        stability_sweep(out, **STORE_KW)
+    fresh = stability_sweep(out, fresh=True, **STORE_KW)  # replaced, not an error
+    assert fresh.computed == 3 and fresh.dataset.identical(run.dataset)
+    assert json.loads(meta.read_text())["key"] == run.key
+    meta.write_text("[]")  # valid JSON, not a description
+    with pytest.raises(ValueError, match="sweep.json is damaged"):
+        stability_sweep(out, **STORE_KW)
+
+
+def test_a_damaged_sweep_json_under_fresh_on_the_command_line(tmp_path, capsys):
+    from simulate.sweep_cli import main
+
+    out = tmp_path / "s.nc"
+    args = ["stability", "--model", "none", "--N", "2,3", "--h", "22", "--ring-vehicles", "24",
+            "--no-growth-rate", "--workers", "1", "--quiet", "--out", str(out)]
+    assert main(args) == 0
+    (next((tmp_path / "s.nc.parts").glob("*/sweep.json"))).write_text("{not json")
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "sweep.json is damaged" in err and "--fresh" in err and len(err.strip().splitlines()) == 1
+    assert main([*args, "--fresh"]) == 0
+    assert "2 computed" in capsys.readouterr().out
+
+
+# -- failures leave nothing behind ---------------------------------------------------------------
+class Boom(Exception):
+    pass
+
+
+def test_a_sweep_that_fails_before_its_first_chunk_leaves_no_store(tmp_path, monkeypatch):
+    out = tmp_path / "s.nc"
+
+    def fail(self, grid, indices):
+        raise Boom("first chunk")
+
+    monkeypatch.setattr(StabilityTask, "evaluate", fail)
+    with pytest.raises(Boom):
+        stability_sweep(out, **STORE_KW)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_netcdf_write_leaves_no_partial_file(tmp_path, monkeypatch):
+    out = tmp_path / "s.nc"
+    run = stability_sweep(out, **STORE_KW)
+    before = out.read_bytes()
+
+    def half(self, path, **kw):
+        with open(path, "wb") as fh:
+            fh.write(b"\x89HDF half a file")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", half)
+    with pytest.raises(OSError, match="No space left"):
+        stability_sweep(out, **STORE_KW)
+    assert out.read_bytes() == before  # the previous result, untouched
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.nc", "s.nc.parts"]
+    assert not list(run.store.glob("*.tmp"))
+
+
+@pytest.mark.parametrize("name, match", [("s.txt", "expected a file name ending in .nc"),
+                                         ("pipe.nc", "is a FIFO")])
+def test_output_names_are_checked_first(tmp_path, name, match):
+    import os
+
+    if name == "pipe.nc":
+        os.mkfifo(tmp_path / name)
+    with pytest.raises(ValueError, match=match):
+        stability_sweep(tmp_path / name, **STORE_KW)
+    assert [p.name for p in tmp_path.iterdir()] == ([name] if name == "pipe.nc" else [])
+
+
+# -- Ctrl-C inside compiled code ----------------------------------------------------------------
+def test_an_interrupt_surfacing_as_system_error_is_an_interrupt():
+    from stability.sweep_executors import caused_by_interrupt, evaluate_chunk
+
+    class Interrupted(StabilityTask):
+        def evaluate(self, grid, indices):
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as exc:  # what numba raises when Ctrl-C hits compiled code
+                raise SystemError("CPUDispatcher(...) returned a result with an exception set") from exc
+
+    t = Interrupted()
+    g = t.prepare(Grid.of(N=[2]))
+    with pytest.raises(KeyboardInterrupt):
+        evaluate_chunk(t, g, np.arange(1))
+    assert not caused_by_interrupt(RuntimeError("other"))
+
+
+# -- values -------------------------------------------------------------------------------------
+def test_nan_and_options_without_effect_are_named(capsys):
+    from simulate.sweep_cli import main
+
+    for args, match in [(["--h", "nan"], "--h 'nan': expected a number"),
+                        (["--h", "inf"], "--h inf: expected a finite number"),
+                        (["--model", "none", "--p", "0.5"],
+                         "--p: no effect at any point of the sweep (only the two-way connection uses p)"),
+                        (["--model", "ovm", "--N", "1", "--delay", "0.3"], "--delay: no effect"),
+                        (["--model", "front", "--delay-bwd", "0.3"], "--delay-bwd: no effect"),
+                        (["--model", "none", "--delay-target", "remote"], "--delay-target: no effect")]:
+        assert main(["stability", *args, "--workers", "1"]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and match in err, err
+        assert "V'(h)" not in err
+    # an option that acts at some point of the grid is fine
+    t = StabilityTask()
+    g = t.prepare(Grid.of(connection=["none", "twoway"], p=[0.1, 0.5], N=2))
+    assert g.shape == (2, 2)
+    with pytest.raises(ValueError, match="h nan: expected a finite number"):
+        t.check(Grid.of(h=float("nan"), connection="none", N=2, a_max=5.0, method="exact",
+                        ring_vehicles=None))

@@ -304,3 +304,79 @@ def test_cli_base_law_goes_through_to_the_model(tmp_path, capsys):
                   "--workers", "1", "--out", str(tmp_path / "o.nc")]) == 0
     other = xr.load_dataset(tmp_path / "o.nc", engine="h5netcdf")
     assert not np.allclose(other["critical_a"], ds["critical_a"]) and other.attrs["base_model"] == "OVM"
+
+
+def test_ctrl_c_from_a_terminal_leaves_one_line_and_no_stray_exception(tmp_path):
+    """A terminal's Ctrl-C reaches the whole process group, often more than once. Neither the
+    workers (they ignore SIGINT; the sweep stops them) nor the interpreter's exit (joining the
+    pool's threads, which printed "Exception ignored in: <module 'threading'> ...
+    KeyboardInterrupt") may print anything but the one line."""
+    out = tmp_path / "g.nc"
+    proc = subprocess.Popen([*SWEEP, *SLOW, "--workers", "2", "--out", str(out)], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        _wait_for_chunks(tmp_path / "g.nc.parts", 1, proc)
+        for _ in range(40):
+            if proc.poll() is not None:
+                break
+            os.killpg(proc.pid, signal.SIGINT)
+            time.sleep(0.005)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert len(err.strip().splitlines()) == 1 and "interrupted" in err, err
+    assert "Exception ignored" not in err and "Traceback" not in err and "leaked" not in err
+    assert not list((tmp_path / "g.nc.parts").glob("*/*.tmp")) and not out.exists()
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--model", "none", "--p", "0.5"], "--p: no effect at any point of the sweep"),
+    (["--model", "ovm", "--N", "1", "--delay", "0.3"], "--delay: no effect at any point"),
+    (["--model", "twoway", "--delay-noise-scale", "0.3"], "--delay-noise-scale: no effect without random delays"),
+    (["--no-cap", "--a-max", "2"], "--a-max: no effect with cap_acceleration off"),
+    (["--linear", "--a-brake=-9"], "--a-brake: no effect with emergency_braking off"),
+    (["--perturbation", "10", "--seed", "0:20"], r"overlapping vehicles in the initial state: .* \(at seed=\d+\)"),
+    (["--T", "1e9"], r"vehicle-steps .* above the limit of 1e\+10"),
+    (["--a", "25", "--linear"], "beyond the explicit scheme's stability limit"),
+    (["--T", "nan"], "--T 'nan': expected a number"),
+])
+def test_simulation_sweep_refuses_what_ringsim_refuses(args, match, capsys, tmp_path):
+    assert _main(["simulate", "--vehicles", "20", "--T", "10", *args, "--out", str(tmp_path / "x.nc")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("platoon-sweep: error: ") and len(err.strip().splitlines()) == 1, err
+    assert re.search(match, err), err
+    assert not list(tmp_path.iterdir())
+
+
+def test_simulation_sweep_warnings_and_force(capsys, tmp_path):
+    # an unstable time step with the nonlinear modifications on: one warning line, then the sweep
+    assert _main(["simulate", "--a", "25", "--vehicles", "20", "--T", "10", "--seed", "0,1",
+                  "--workers", "1", "--quiet", "--out", str(tmp_path / "w.nc")]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("platoon-sweep: warning: time step dt = 0.1 s") and len(err.splitlines()) == 1
+    # the same in linear mode is refused, unless forced; the runs then end non-finite
+    task = SimulationTask(force=True)
+    g = task.prepare(Grid.of(a=25.0, vehicles=20, T=400.0, cap_acceleration=False,
+                             emergency_braking=False, nonnegative_speed=False))
+    assert task.warnings and task.evaluate(g, np.arange(1))["finite"].tolist() == [False]
+    with pytest.raises(ValueError, match="stability limit"):
+        SimulationTask().prepare(Grid.of(a=25.0, vehicles=20, T=400.0, cap_acceleration=False,
+                                         emergency_braking=False, nonnegative_speed=False))
+    # the options that act somewhere in the grid are fine: delays with one of two connections
+    assert SimulationTask().prepare(Grid.of(connection=["none", "twoway"], delay=[0.0, 0.8])).size == 4
+
+
+def test_chunks_are_split_into_batches_that_fit_in_memory(monkeypatch):
+    import simulate.sweep as sweep
+
+    task = SimulationTask()
+    g = task.prepare(Grid.of(seed=range(6), vehicles=20, T=10.0))
+    whole = task.evaluate(g, np.arange(6))
+    monkeypatch.setattr(sweep, "BATCH_BYTES", 1)  # one run per batch
+    split = task.evaluate(g, np.arange(6))
+    assert sweep._batches([task.config(p) for p in g.points(range(6))], 1) != []
+    for name in whole:
+        assert np.array_equal(whole[name], split[name], equal_nan=True), name
