@@ -162,7 +162,8 @@ def _check_size(args, arrangement, headways: int) -> None:
     for name, value in (("cell vehicles", n), ("headways", headways), ("modes", modes),
                         ("memory (GiB)", memory)):
         if value > _LIMITS[name]:
-            raise UsageError(f"this run needs {value:.4g} {name}, above the limit {_LIMITS[name]:g} for "
+            shown = f"{value:.1f}" if isinstance(value, float) else str(value)
+            raise UsageError(f"this run needs {shown} {name}, above the limit {_LIMITS[name]:g} for "
                              f"one run; use fewer, or --force to run it anyway")
 
 
@@ -288,7 +289,7 @@ def run(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     from .arrangement import Arrangement, parse_arrangement
     from .delays import DelayMethod
-    from .maps import stability_map
+    from .maps import check_headways, stability_map
     from .models import resolve_base, validate_law
     from .ovf import CosineOVF
     from .platoon import PlatoonModel
@@ -307,6 +308,7 @@ def run(argv: Sequence[str] | None = None) -> int:
                          reaction_delay=args.reaction_delay)
     h = _headways(args, base)
     _check_size(args, arrangement, h.size)
+    check_headways(base, h)
     validate_law(base, h)
     t0 = time.perf_counter()
     progress = None

@@ -25,7 +25,7 @@ from .platoon import PlatoonModel
 from .roots import ring_modes
 
 __all__ = ["StabilityPoint", "NeutralCurve", "StabilityMap", "stability_map", "continuum_modes",
-           "default_headways"]
+           "default_headways", "check_headways"]
 
 
 @dataclass(frozen=True)
@@ -137,6 +137,28 @@ def _version() -> str:
         return "unknown"
 
 
+def check_headways(base, h) -> None:
+    """Refuse headways without a usable steady state: not finite, or where the optimal velocity
+    function is flat (``V'(h) = 0``: no restoring force, a degenerate equilibrium).
+
+    Raises
+    ------
+    ValueError
+        Naming the first bad headway and the admissible range.
+    """
+    h = np.asarray(h, dtype=float)
+    if h.ndim != 1 or h.size == 0 or not np.all(np.isfinite(h)):
+        bad = h.ravel()[~np.isfinite(h.ravel())]
+        raise ValueError(f"headways must be finite numbers in m, got {bad[0] if bad.size else h.tolist()}")
+    if base.ovf is not None:
+        slopes = base.slope(h)
+        bad = np.flatnonzero(~(slopes > 1e-9))  # V' = 0 up to rounding at h_s and h_f
+        if bad.size:
+            lo, hi = base.ovf.sensitive_range
+            raise ValueError(f"headway h={h[bad[0]]:g} m has V'(h) = 0: the OVF is flat there, so the "
+                             f"equilibrium is degenerate (no restoring force); expected {lo:g} < h < {hi:g}")
+
+
 def default_headways(model: PlatoonModel, points: int = 61) -> np.ndarray:
     """``points`` headways spread across the open interval
     :attr:`~stability.base.CarFollowingModel.default_headway_range` (for the OVM ``(h_s, h_f)``)."""
@@ -228,15 +250,8 @@ def stability_map(
     else:
         modes = continuum_modes(theta_points)
     h = default_headways(model) if headways is None else np.asarray(headways, dtype=float)
-    if h.ndim != 1 or h.size == 0 or not np.all(np.isfinite(h)):
-        raise ValueError(f"headways must be finite numbers in m, got {h.ravel()[~np.isfinite(h.ravel())][:1].tolist() or h.tolist()}")
+    check_headways(model.base, h)
     slopes = model.base.slope(h)
-    if model.base.ovf is not None:
-        bad = np.flatnonzero(~(slopes > 1e-9))  # V' = 0 up to rounding at h_s and h_f
-        if bad.size:
-            lo, hi = model.base.ovf.sensitive_range
-            raise ValueError(f"headway h={h[bad[0]]:g} m has V'(h) = 0: the OVF is flat there, so the "
-                             f"equilibrium is degenerate (no restoring force); expected {lo:g} < h < {hi:g}")
     has_slope = model.base.ovf is not None
     # Wilson & Ward's test is for strings of identical undelayed vehicles: HDV-only cells
     hdv_string = (ring_vehicles is None and not model.reaction_delay

@@ -236,8 +236,20 @@ class NeutralSolver:
 
     # -- per-mode factors ------------------------------------------------------------------------
     def _kappa(self, theta: float, lam: np.ndarray) -> np.ndarray:
-        """Eigenvalues of ``K(lam, theta)``; those along a counting path are kept, since every
-        certification pass walks the same path of each mode again."""
+        """Eigenvalues of ``K(lam, theta)``, shape ``lam.shape + (n,)``. Without communication
+        lags ``K`` does not depend on ``lam``: one eigendecomposition per mode serves every
+        point. Those along a counting path are kept, since every certification pass walks the
+        same path of each mode again."""
+        lam = np.asarray(lam)
+        if len(self.ring.lags) == 1:
+            th = np.broadcast_to(np.asarray(theta, dtype=float), lam.shape)
+            out = np.empty(lam.shape + (self.ring.n,), dtype=complex)
+            for t in np.unique(th):
+                key = ("constant", float(t))
+                if key not in self._kappa_memo:
+                    self._kappa_memo[key] = np.linalg.eigvals(self.ring.coupling_matrix(0.0, float(t), self.method))
+                out[th == t] = self._kappa_memo[key]
+            return out
         if np.ndim(theta) or lam.size < 64:
             return np.linalg.eigvals(self.ring.coupling_matrix(lam, theta, self.method))
         key = (float(theta), lam.tobytes())
@@ -284,7 +296,13 @@ class NeutralSolver:
         comp[..., 1:, :-1] = np.eye(self._degree - 1)
         with np.errstate(all="ignore"):
             comp[..., :, -1] = -np.stack(q[:-1], axis=-1) / q[-1][..., None]
-        return np.linalg.eigvals(comp).reshape(q[0].shape[:2] + (-1,))
+        # a vanishing leading coefficient (an exactly zero part of the partials) sends roots to
+        # infinity: no parameter value there
+        bad = ~np.isfinite(comp).all(axis=(-2, -1))
+        comp[bad] = 0.0
+        roots = np.linalg.eigvals(comp)
+        roots[bad] = np.nan
+        return roots.reshape(q[0].shape[:2] + (-1,))
 
     # -- main ------------------------------------------------------------------------------------
     def solve(self, h_values, progress=None) -> list[StableSet]:
@@ -364,7 +382,7 @@ class NeutralSolver:
             for lo, hi in st.intervals:
                 if lo == 0:  # no end to check below: near the bottom, and in between
                     top = self.a_max if hi is None else hi
-                    pts += [1e-6 * top, 1e-3 * top]
+                    pts += [1e-3 * top, 0.5 * top]
                 if lo > 0:
                     pts += [lo * (1 + eps), lo * (1 - eps)]
                 if hi is not None:
@@ -757,8 +775,7 @@ class NeutralSolver:
         """Factor by factor, the phase steps along each row of points ``pts`` (shape ``(S, T)``)
         that starts where the eigenvalues are ``k0`` (ordered as on the path): the steps summed
         over factors, whether a factor turned by more than ``pi/4``, and the ordered eigenvalues."""
-        S, T = pts.shape
-        kappa = np.linalg.eigvals(self.ring.coupling_matrix(pts, theta, self.method))
+        kappa = self._kappa(theta, pts)
         if len(self.ring.lags) > 1:
             kappa[:, 0] = k0
             kappa = match_branches(kappa)

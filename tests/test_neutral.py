@@ -162,6 +162,7 @@ def test_boundary_does_not_depend_on_a_max(a_max):
     ("twoway", "4,2", 24, 22.0),     # mixed two-way cells used to hang (symbolic long-wave)
     ("none", "1", 120, 7.001),       # V' ~ 1e-4 near the end of the headway range
     ("none", "3", 60, 36.999),       # V' ~ 3e-4 at the other end
+    ("none", "8x10,1x40", 120, 22.0),  # a whole ring as one 120-vehicle cell
 ])  # V' ~ 1e-7 is below the finite-difference Jacobian's resolution: closed form below
 def test_reported_boundaries_against_full_system(connection, cell, M, h):
     model, arr = PlatoonModel(connection), parse_arrangement(cell)
@@ -223,3 +224,13 @@ def test_stabmap_exit_status_3_when_uncertified(monkeypatch, capsys):
     out = json.loads(capsys.readouterr().out)
     assert code == 3
     assert out["certified"] is False and out["curves"][0]["points"][0]["certified"] is False
+
+
+def test_delay_without_connection_has_no_effect_on_a_whole_ring():
+    """No connection: a communication delay acts on nothing, so the whole ring given as one
+    cell (4x30) equals the ring of cells of 4, with or without the delay."""
+    whole = solve(PlatoonModel("none", delay=0.5), parse_arrangement("4x30"), 120, 22.0, a_max=5.0)
+    cells = solve(PlatoonModel("none"), Arrangement.uniform(4), 120, 22.0, a_max=5.0)
+    assert whole.certified and cells.certified
+    assert whole.intervals[0][1] is None and len(whole.intervals) == 1
+    assert whole.critical_a == pytest.approx(cells.critical_a, rel=1e-9)

@@ -71,9 +71,21 @@ def test_arrangement_reaction_delay_and_pade(tmp_path):
     [
         (["--N", "0"], "--N must be an integer >= 1, got 0"),
         (["--N", "2.5"], "invalid int value: '2.5'"),
-        (["--p", "-0.1"], "--p must be >= 0"),
-        (["--delay", "-1"], "--delay must be >= 0 s, got -1"),
-        (["--delay-bwd", "-1"], "--delay-bwd must be >= 0 s"),
+        (["--p", "-0.1"], "--p must be between 0 and 100, got -0.1"),
+        (["--p", "1e300"], "--p must be between 0 and 100, got 1e+300"),
+        (["--model", "none", "--p", "0.5"], "--p has no effect with --model none"),
+        (["--model", "front", "--p", "0.5"], "--p has no effect with --model front"),
+        (["--model", "ovm", "--delay", "0.5"], "communication delays have no effect with --model ovm"),
+        (["--delay", "-1"], "--delay must be between 0 and 60 s, got -1"),
+        (["--delay", "1e12"], "--delay must be between 0 and 60 s, got 1e+12"),
+        (["--delay-bwd", "-1"], "--delay-bwd must be between 0 and 60 s"),
+        (["--h", "nan"], "--h must be a finite headway in m, got nan"),
+        (["--N", "1000"], "1000 cell vehicles, above the limit 400"),
+        (["--theta-points", "100000"], "100001 modes, above the limit 50000"),
+        (["--a-max", "1e9"], "--a-max must be > 0 and <= 1e+06"),
+        (["--delay-method", "pade:1000"], "Pade order K must be an integer from 1 to 20, got 1000"),
+        (["--plot", "."], "expected a .png, .pdf or .svg"),
+        (["--plot", "missing/x.png"], "folder 'missing' does not exist"),
         (["--h", "7"], "V'(h) = 0"),
         (["--h", "40"], "V'(h) = 0"),
         (["--N", "4", "--ring-vehicles", "122"], "not a multiple of the cell size 4"),
@@ -81,7 +93,7 @@ def test_arrangement_reaction_delay_and_pade(tmp_path):
         (["--model", "zigzag"], "invalid choice: 'zigzag'"),
         (["--arrangement", "6,,1"], "malformed arrangement '6,,1'"),
         (["--arrangement", "6x0"], "COUNT >= 1"),
-        (["--delay-method", "pade:0"], "Pade order K must be an integer >= 1, got 0"),
+        (["--delay-method", "pade:0"], "Pade order K must be an integer from 1 to 20, got 0"),
         (["--delay-method", "spline"], "unknown delay method 'spline'"),
         (["--plot", "out.gif"], "expected a .png, .pdf or .svg"),
         (["--N", "3", "--arrangement", "3"], "either --N or --arrangement"),
@@ -93,3 +105,12 @@ def test_bad_input_one_line_exit_2(args, message, tmp_path):
     assert message in r.stderr
     assert "Traceback" not in r.stderr
     assert r.stderr.strip().count("\n") <= 1  # argparse adds its usage line; ours is one line
+
+
+def test_size_limits_are_refused_before_work_and_force_lifts_them(tmp_path):
+    r = stabmap("--h-points", "10000000", "--no-plot", cwd=tmp_path)
+    assert r.returncode == 2 and "--h-points 10000000 is above the limit 100000" in r.stderr
+    assert "--force" in r.stderr
+    r = stabmap("--model", "none", "--N", "3", "--h", "22", "--h-points", "100001", "--force",
+                "--no-plot", "--format", "json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr

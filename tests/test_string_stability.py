@@ -289,7 +289,7 @@ def test_pade_realization_is_the_pade_approximant():
 # -- bad input ---------------------------------------------------------------------------------------
 BAD = [
     (lambda: head_to_tail_transfer(PlatoonModel("front", delay=0.3), 4, 22.0, 0.6, method="pade:-1"),
-     r"Pade order K must be an integer >= 1, got -1"),
+     r"Pade order K must be an integer from 1 to 20, got -1"),
     (lambda: peak_gain("unicycle", 4, 22.0, 0.6), r"unknown model 'unicycle': expected one of ovm, none"),
     (lambda: head_to_tail_response("none", 4, 22.0, 0.6, W, cells=0),
      r"number of cells K must be an integer >= 1, got 0"),
