@@ -299,6 +299,9 @@ def _run(argv: Sequence[str] | None) -> int:
         raise ValueError(f"--plot-every {args.plot_every}: expected an integer >= 1")
     _check_outputs(args)
     cfg = config_from_args(args)
+    from stability.models import validate_law
+
+    validate_law(cfg.model.base, [cfg.headway])  # a law that cannot be linearized or has no steady state
 
     from .limits import check_workload
     from .progress import Progress

@@ -22,6 +22,8 @@ import re
 import sys
 from typing import Any, Sequence
 
+import numpy as np
+
 from stability.sweep_executors import caused_by_interrupt
 
 from .command import ignore_further_interrupts
@@ -270,7 +272,12 @@ def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
         from .sweep import SimulationTask
 
         task = SimulationTask(base=base, force=args.force)
-    grid = Grid.of(**grid_from_args(args))
+    params = grid_from_args(args)
+    grid = Grid.of(**params)
+    if "h" in params:  # the law must have a usable steady state at every headway swept
+        from stability.models import validate_law
+
+        validate_law(base, np.atleast_1d(np.asarray(params["h"], dtype=float)))
     if args.command == "simulate":  # the checks (run_sweep repeats them), for the warnings
         task.prepare(grid)
         for msg in task.warnings:

@@ -244,3 +244,20 @@ def test_ctrl_c_is_one_line_and_exit_status_130():
             proc.kill()
     assert proc.returncode == 130, err
     assert err.strip().splitlines() == ["ringsim: interrupted"], err
+
+
+@pytest.mark.parametrize("law, match", [
+    ("1", "no steady state at h = 22 m"),
+    ("a*(V(h) - v) + Abs(dv)", r"Abs\(Delta_v\) switches at the steady state"),
+])
+def test_laws_without_a_usable_steady_state_are_refused(law, match, tmp_path):
+    """ringsim and platoon-sweep refuse, like stabmap, a law that has no steady state or is not
+    differentiable there (its linear analysis and its 'settled' verdict would mean nothing)."""
+    f = tmp_path / "law.toml"
+    f.write_text(f'acceleration = "{law}"\n')
+    for cmd in (["simulate.cli", "--base", str(f), "--T", "10"],
+                ["simulate.sweep_cli", "stability", "--base", str(f), "--h", "22", "--a", "0.5",
+                 "--out", str(tmp_path / "sweep")]):
+        r = subprocess.run([sys.executable, "-m", *cmd], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and re.search(match, r.stderr), r.stderr
+        assert "Traceback" not in r.stderr and r.stderr.strip().count("\n") == 0
