@@ -387,9 +387,11 @@ class NeutralSolver:
                     pts += [lo * (1 + eps), lo * (1 - eps)]
                 if hi is not None:
                     pts += [hi * (1 - eps), hi * (1 + eps)]
-            if not st.intervals and st.crossings:  # nothing stable: check the segments' middles
+            if not st.intervals and st.crossings:  # nothing stable: check segments' middles, from
+                # the lowest (where every missed crossing would show) to the top
                 edges = [0.0] + [c.a for c in st.crossings] + [self.a_max]
-                pts += [0.5 * (x + y) for x, y in zip(edges[:-1], edges[1:]) if y > x][-4:]
+                mids = [0.5 * (x + y) for x, y in zip(edges[:-1], edges[1:]) if y > x]
+                pts += [mids[k] for k in np.unique(np.linspace(0, len(mids) - 1, 6).round().astype(int))]
             for a_ in pts:
                 if 0 < a_ <= self.a_max:
                     rows.append(i)
@@ -518,10 +520,12 @@ class NeutralSolver:
             idx = np.arange(m)
             left = (num[:m][idx, j], den[:m][idx, j])
             right = (num[m:][idx, j], den[m:][idx, j])
+            branch = kappa[g, j]
         else:
             left = (data[hi_, g, j], np.ones(hi_.size, dtype=complex))
             right = (data[hi_, g + 1, j], np.ones(hi_.size, dtype=complex))
-        cands = self._candidates(omega, hi_, g, left, right)
+            branch = np.full(hi_.size, np.nan, dtype=complex)
+        cands = self._candidates(omega, hi_, g, left, right, branch)
         return (cands[0], np.full(cands[0].size, mi), *cands[1:])
 
     def _mode_count(self, theta, real, R, w_lo, C, s) -> np.ndarray:
@@ -538,18 +542,19 @@ class NeutralSolver:
             return np.concatenate([self._mode_count(theta, real, R, w_lo, C[i:i + 1], s[i:i + 1])
                                    for i in range(C.shape[0])])
 
-    def _candidates(self, omega, hi, g, left, right):
+    def _candidates(self, omega, hi, g, left, right, branch):
         """Starting points for the refinement of each flagged interval ``[omega[g], omega[g+1]]``.
 
         ``left`` and ``right`` are ``(num, den)`` of the flagged branch at both ends (headway
-        ``hi``). Returns (headway index, omega0, sigma0, grid step): ``num`` and ``den`` are
+        ``hi``; ``branch``: its ``kappa``, or ``nan`` off the fast path). Returns (headway
+        index, omega0, sigma0, grid step, branch): ``num`` and ``den`` are
         interpolated linearly across the interval (both are smooth in ``omega``, unlike their
         ratio) and ``Im(num conj(den)) = 0``, a quadratic in the interpolation parameter, is
         solved exactly.
         """
         # the interval around omega = 0 only holds the trivial root lambda = 0 at a = 0
         off = omega[g] * omega[g + 1] > 0
-        hi, g = hi[off], g[off]
+        hi, g, branch = hi[off], g[off], branch[off]
         n0, d0, n1, d1 = left[0][off], left[1][off], right[0][off], right[1][off]
         # Im((n0 + t dn) conj(d0 + t dd)) = c0 + c1 t + c2 t^2
         dn, dd = n1 - n0, d1 - d0
@@ -568,7 +573,7 @@ class NeutralSolver:
             aa = ((n0 + t * dn) / (d0 + t * dd)).real
         keep = np.isfinite(aa) & (aa > 0) & (aa < 1.5 * self._s_max + 1)
         step = omega[g + 1] - omega[g]
-        return hi[keep], om[keep], aa[keep], step[keep]
+        return hi[keep], om[keep], aa[keep], step[keep], branch[keep]
 
     def _det(self, theta, lam, s, hi, C):
         """``det P(lam; sigma)`` for candidates (arrays over candidates; ``theta`` too)."""
@@ -605,8 +610,29 @@ class NeutralSolver:
             step_a = (-gw.real * g.imag + gw.imag * g.real) / det
         return step_w, step_a
 
-    def _refine(self, C, hi, mi, om0, aa0, grid_step):
-        """Newton in ``(omega, sigma)`` on ``det P(i omega; sigma) = 0`` for candidates of every mode.
+    def _branch_terms(self, theta, om, aa, hi, C, kref):
+        """Branch ``j``'s own factor ``F_j = num_j - a den_j`` at ``(omega, a)`` and its partial
+        derivatives, ``kappa_j`` being the eigenvalue of ``K(i omega)`` nearest to ``kref``
+        (fast path, partials affine in ``a``). Following the branch keeps Newton's method on it
+        where branches lie close together (``det P`` would let it jump to a neighbour's root).
+        Returns ``(F, F_omega, F_a, kappa_j)``."""
+        m = om.size
+        dw = 1e-7 * (1 + np.abs(om))
+        W = np.concatenate((om, om + dw, om - dw))
+        lam = 1j * W
+        K = self._kappa(np.tile(theta, 3), lam)
+        kr = np.tile(kref, 3)
+        kap = K[np.arange(3 * m), np.argmin(np.abs(K - kr[:, None]), axis=-1)]
+        c0, c1 = np.tile(C[hi][:, 0, :, 0], (3, 1)), np.tile(C[hi][:, 0, :, 1], (3, 1))
+        Dr = self.method.factor(lam, self.ring.reaction_delay)
+        num = lam**2 - Dr * (c0[:, 2] * lam + (c0[:, 0] + c0[:, 1] * lam) * kap)
+        den = Dr * (c1[:, 2] * lam + (c1[:, 0] + c1[:, 1] * lam) * kap)
+        F = (num - np.tile(aa, 3) * den).reshape(3, m)
+        return F[0], (F[1] - F[2]) / (2 * dw), -den[:m], kap[:m]
+
+    def _refine(self, C, hi, mi, om0, aa0, grid_step, branch):
+        """Newton in ``(omega, sigma)`` for candidates of every mode: on the candidate's own
+        branch factor on the fast affine path, else on ``det P(i omega; sigma) = 0``.
 
         Returns (h index, mode index, omega, sigma, direction) of each crossing.
         """
@@ -614,13 +640,26 @@ class NeutralSolver:
             return []
         theta, real = self.modes[mi], self._real_mode[mi]
         om, aa = om0.copy(), aa0.copy()
+        kref = branch.copy()
+        per_branch = self._fast and self._degree == 1
+
+        def terms(idx):
+            if per_branch:
+                F, Fw, Fa, kref[idx] = self._branch_terms(theta[idx], om[idx], aa[idx], hi[idx], C, kref[idx])
+                return F, Fw, Fa
+            return self._newton_terms(theta[idx], om[idx], aa[idx], hi[idx], C)
+
         ok = np.ones(hi.size, dtype=bool)
         active = np.ones(hi.size, dtype=bool)
-        for _ in range(15):
+        for _ in range(20):
             idx = np.flatnonzero(active)
             if idx.size == 0:
                 break
-            step_w, step_a = self._newton_step(theta[idx], om[idx], aa[idx], hi[idx], C)
+            g, gw, ga = terms(idx)
+            with np.errstate(all="ignore"):
+                det = gw.real * ga.imag - ga.real * gw.imag
+                step_w = (-g.real * ga.imag + ga.real * g.imag) / det
+                step_a = (-gw.real * g.imag + gw.imag * g.real) / det
             bad = ~(np.isfinite(step_w) & np.isfinite(step_a))
             ok[idx[bad]] = False
             active[idx[bad]] = False
@@ -635,8 +674,12 @@ class NeutralSolver:
         ok &= ~real | (om > 1e-9)
         if not ok.any():
             return []
-        hi, mi, om, aa = hi[ok], mi[ok], om[ok], aa[ok]
-        _, gw, ga = self._newton_terms(self.modes[mi], om, aa, hi, C)
+        hi, mi, om, aa, kref = hi[ok], mi[ok], om[ok], aa[ok], kref[ok]
+        theta = self.modes[mi]
+        if per_branch:
+            _, gw, ga, _ = self._branch_terms(theta, om, aa, hi, C, kref)
+        else:
+            _, gw, ga = self._newton_terms(theta, om, aa, hi, C)
         with np.errstate(all="ignore"):
             # Re(dlambda/dsigma) = Re(-i g_sigma / g_omega), of the sign of Re(dlambda/da)
             direction = np.sign((ga / gw).imag).astype(int)

@@ -218,7 +218,7 @@ def test_stabmap_exit_status_3_when_uncertified(monkeypatch, capsys):
 
     from stability import cli
 
-    monkeypatch.setattr(NeutralSolver, "_scan", lambda self, mi, *a: tuple(np.zeros(0) for _ in range(5)))
+    monkeypatch.setattr(NeutralSolver, "_scan", lambda self, mi, *a: tuple(np.zeros(0) for _ in range(6)))
     code = cli.main(["--model", "none", "--N", "2", "--h", "22", "--ring-vehicles", "120",
                      "--format", "json", "--no-plot", "--quiet"])
     out = json.loads(capsys.readouterr().out)
