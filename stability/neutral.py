@@ -109,6 +109,14 @@ class StableSet:
         return None
 
 
+def _newton_update(g, gw, ga):
+    """Newton step ``(d omega, d sigma)`` for the complex equation ``g(omega, sigma) = 0`` in two
+    real unknowns, from ``g`` and its partial derivatives."""
+    with np.errstate(all="ignore"):
+        det = gw.real * ga.imag - ga.real * gw.imag
+        return (-g.real * ga.imag + ga.real * g.imag) / det, (-gw.real * g.imag + gw.imag * g.real) / det
+
+
 def _wrap(x):
     """Phase differences to ``[-pi, pi]``."""
     return x - 2 * np.pi * np.rint(x / (2 * np.pi))
@@ -603,12 +611,7 @@ class NeutralSolver:
 
     def _newton_step(self, theta, om, aa, hi, C):
         """One Newton step in ``(omega, sigma)`` on the complex equation ``det P(i omega; sigma) = 0``."""
-        g, gw, ga = self._newton_terms(theta, om, aa, hi, C)
-        with np.errstate(all="ignore"):
-            det = gw.real * ga.imag - ga.real * gw.imag
-            step_w = (-g.real * ga.imag + ga.real * g.imag) / det
-            step_a = (-gw.real * g.imag + gw.imag * g.real) / det
-        return step_w, step_a
+        return _newton_update(*self._newton_terms(theta, om, aa, hi, C))
 
     def _branch_terms(self, theta, om, aa, hi, C, kref):
         """Branch ``j``'s own factor ``F_j = num_j - a den_j`` at ``(omega, a)`` and its partial
@@ -655,11 +658,7 @@ class NeutralSolver:
             idx = np.flatnonzero(active)
             if idx.size == 0:
                 break
-            g, gw, ga = terms(idx)
-            with np.errstate(all="ignore"):
-                det = gw.real * ga.imag - ga.real * gw.imag
-                step_w = (-g.real * ga.imag + ga.real * g.imag) / det
-                step_a = (-gw.real * g.imag + gw.imag * g.real) / det
+            step_w, step_a = _newton_update(*terms(idx))
             bad = ~(np.isfinite(step_w) & np.isfinite(step_a))
             ok[idx[bad]] = False
             active[idx[bad]] = False
