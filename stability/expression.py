@@ -44,7 +44,7 @@ import sympy as sp
 from .base import V_function
 from .symbols import a, dv, h, v
 
-__all__ = ["parse_expression", "parameter_symbols", "FUNCTIONS", "NAMES", "RESERVED", "MAX_LENGTH", "MAX_NODES",
+__all__ = ["parse_expression", "parameter_symbols", "AllowedFunction", "FUNCTIONS", "NAMES", "RESERVED", "MAX_LENGTH", "MAX_NODES",
            "MAX_DEPTH", "MAX_EXPONENT", "MAX_INT_DIGITS"]
 
 #: Longest accepted text, characters.
@@ -64,8 +64,11 @@ _MAX_BITS = 4096
 NAMES: dict[str, sp.Expr] = {"h": h, "dv": dv, "Delta_v": dv, "v": v, "a": a, "pi": sp.pi}
 
 
-class _Function(NamedTuple):
-    sympy: Callable[..., sp.Expr]
+class AllowedFunction(NamedTuple):
+    """A function a law may call: its SymPy form, the same on floats (for the size guards), and
+    how many positional arguments it takes (``max_args=None``: any number from ``min_args``)."""
+
+    sympy: Callable
     numeric: Callable[..., float]  # the same function on floats, for the size guards
     min_args: int
     max_args: int | None
@@ -86,9 +89,9 @@ _UNARY = {"exp": (sp.exp, math.exp), "log": (sp.log, math.log), "sqrt": (sp.sqrt
           "sign": (sp.sign, _sign), "Heaviside": (sp.Heaviside, _heaviside)}
 
 #: The functions a law may call, each mapped explicitly to its SymPy function.
-FUNCTIONS: dict[str, _Function] = {
-    **{name: _Function(s, f, 1, 1) for name, (s, f) in _UNARY.items()},
-    **{name: _Function(s, f, 2, None) for name, s, f in (("Min", sp.Min, min), ("min", sp.Min, min),
+FUNCTIONS: dict[str, AllowedFunction] = {
+    **{name: AllowedFunction(s, f, 1, 1) for name, (s, f) in _UNARY.items()},
+    **{name: AllowedFunction(s, f, 2, None) for name, s, f in (("Min", sp.Min, min), ("min", sp.Min, min),
                                                          ("Max", sp.Max, max), ("max", sp.Max, max))},
 }
 

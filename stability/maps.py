@@ -36,7 +36,7 @@ class StabilityPoint:
     critical ``a``, ``longwave`` the derived one, ``wilson_ward`` that of the Wilson & Ward
     test for strings of identical undelayed vehicles (HDV-only cells, continuum).
     ``certified`` says whether independent root counts confirmed ``stable_a``
-    (:attr:`.StableSet.certified`; for the continuum, on the grid of mode angles).
+    (``certified`` of :class:`~stability.neutral.StableSet`; for the continuum, on the grid of mode angles).
     """
 
     h: float
