@@ -272,16 +272,17 @@ def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
         from .sweep import SimulationTask
 
         task = SimulationTask(base=base, force=args.force)
-    params = grid_from_args(args)
-    grid = Grid.of(**params)
-    if "h" in params:  # the law must have a usable steady state at every headway swept
+    grid = Grid.of(**grid_from_args(args))
+    # every value checked first, each with its own one-line message (run_sweep repeats this)
+    prepared = task.prepare(grid)
+    if "h" in grid.given():  # the law must have a usable steady state at every headway swept
         from stability.models import validate_law
 
-        validate_law(base, np.atleast_1d(np.asarray(params["h"], dtype=float)))
-    if args.command == "simulate":  # the checks (run_sweep repeats them), for the warnings
-        task.prepare(grid)
-        for msg in task.warnings:
-            print(f"{PROG}: warning: {msg}", file=sys.stderr)
+        hs = next((ax.values for ax in prepared.axes if ax.name == "h"), None)
+        validate_law(base, np.atleast_1d(np.asarray(hs if hs is not None else prepared.fixed_dict["h"],
+                                                    dtype=float)))
+    for msg in getattr(task, "warnings", ()):
+        print(f"{PROG}: warning: {msg}", file=sys.stderr)
     progress = None if args.quiet else Progress(PROG)
     state["out"] = args.out
 
