@@ -47,7 +47,11 @@ def test_console_commands_run(line):
     assert line.startswith("$ ")
     prog, *args = shlex.split(line[2:])
     out = subprocess.run([sys.executable, "-m", COMMANDS[prog], *args], capture_output=True, text=True, cwd=ROOT)
-    assert out.returncode == 0, out.stderr
+    # the page says which command prints uncertified points (exit status 3) and why
+    expected = 3 if prog == "stabmap" and "--model twoway" in line else 0
+    assert out.returncode == expected, out.stderr
+    if expected == 3:
+        assert "could not be certified" in out.stderr and " ?" in out.stdout
     if prog == "stabmap" and "--model ovm" in line:
         # exact boundary, derived long-wave and Wilson & Ward agree: no note printed
         assert "W&W" in out.stdout and "note:" not in out.stdout
