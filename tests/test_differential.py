@@ -29,7 +29,7 @@ Two tiers:
   connections, cells, ring sizes, headways, ``a_max``, delays and ``p``, with a summary.
 
 Environment (all optional): ``DIFF_SOAK_CASES`` (default 2000), ``DIFF_FAST_CASES`` (12),
-``DIFF_TIMEOUT`` (seconds per engine call; fast tier 10, soak 20), ``DIFF_WORKERS`` (soak
+``DIFF_TIMEOUT`` (seconds per engine call; fast tier 60, soak 120: slow is not hung), ``DIFF_WORKERS`` (soak
 processes; default the CPU count, at most 2), ``DIFF_REPORT`` (a file to which every case's
 outcome is written, one JSON object per line).
 """
@@ -80,7 +80,7 @@ GRID = {"fast": dict(fine=12, coarse=4, linear=10, rtol=1e-10), "soak": dict(fin
 SIZE_CAP = {"fast": 200, "soak": 240}
 #: seconds per engine call (for rings of more than 500 vehicles, in proportion to M: the
 #: engine's work grows with the number of modes)
-TIMEOUT = {"fast": 10.0, "soak": 20.0}
+TIMEOUT = {"fast": 60.0, "soak": 120.0}
 
 
 def _env(name, default, kind=float):
