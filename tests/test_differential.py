@@ -204,8 +204,9 @@ class EngineProcess:
     """
 
     def __init__(self) -> None:
-        methods = mp.get_all_start_methods()
-        self._ctx = mp.get_context("fork" if "fork" in methods else "spawn")
+        # spawn, not fork: by the time a full test run gets here, numba's OpenMP threads are
+        # running in this process, and a forked child of it aborts
+        self._ctx = mp.get_context("spawn")
         self._proc = None
         self._start()
 
@@ -839,8 +840,7 @@ def test_soak(capsys):
     cases = draw_cases(random_case("soak"), _env("DIFF_SOAK_CASES", 2000, int))
     workers = _env("DIFF_WORKERS", min(2, os.cpu_count() or 1), int)
     t0 = time.perf_counter()
-    methods = mp.get_all_start_methods()
-    ctx = mp.get_context("fork" if "fork" in methods else "spawn")
+    ctx = mp.get_context("spawn")  # see EngineProcess
     records = []
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_soak_worker_init) as ex:
         for k, rec in enumerate(ex.map(_soak_one, cases, chunksize=1), 1):
