@@ -735,14 +735,14 @@ class NeutralSolver:
         """
         n = self.ring.n
         factorwise = self._fast
-        m = max(64, 4 * n) if factorwise else max(96, 8 * n)
+        m = max(48, 4 * n) if factorwise else max(96, 8 * n)
         w0 = min(w_lo, 1e-3 * R)  # below w_lo nothing turns (see _low_frequency)
         ratio = 1.25 if factorwise else 1 + min(0.1, 0.5 / n)
         top = 2 * R / m if factorwise else R
         axis = np.union1d(np.linspace(0, R, m + 1)[1:],
                           np.geomspace(w0, top, int(np.ceil(np.log(top / w0) / np.log(ratio))) + 1))
         axis = axis if real else np.concatenate((-axis[::-1], axis))
-        arc = max(33, 4 * n + 1) if factorwise else max(65, 16 * n + 1)
+        arc = max(25, 4 * n + 1) if factorwise else max(65, 16 * n + 1)
         phi = np.linspace(np.pi / 2, 0.0 if real else -np.pi / 2, arc)
         path = np.concatenate((1j * axis, R * np.exp(1j * phi)))
         return path if real else np.append(path, path[0])
