@@ -736,7 +736,7 @@ class NeutralSolver:
         n = self.ring.n
         factorwise = self._fast
         m = max(48, 4 * n) if factorwise else max(96, 8 * n)
-        w0 = min(w_lo, 1e-3 * R)  # below w_lo nothing turns (see _low_frequency)
+        w0 = min(w_lo, 1e-7 * R)
         ratio = 1.25 if factorwise else 1 + min(0.1, 0.5 / n)
         top = 2 * R / m if factorwise else R
         axis = np.union1d(np.linspace(0, R, m + 1)[1:],
