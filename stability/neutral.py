@@ -277,13 +277,12 @@ class NeutralSolver:
         den = Dr * (c1[..., 2] * L + (c1[..., 0] + c1[..., 1] * L) * k)
         return num, den
 
-    def _branches_generic(self, theta, lam, h, C):
-        """Generic path: ``P = P0 + a P1``; branch values ``a_j = eig(-P1^{-1} P0)``."""
+    def _branches_generic(self, theta, lam, C):
+        """Generic path: ``P = P0 + a P1`` per row of ``C``; branch values ``a_j = eig(-P1^{-1} P0)``."""
         r = self.ring
-        P0 = np.array([r.mode_matrix(lam, theta, x, 0.0, self.method, partials=C[i, ..., 0])
-                       for i, x in enumerate(h)])
-        Pa = np.array([r.mode_matrix(lam, theta, x, 1.0, self.method, partials=C[i, ..., 0] + C[i, ..., 1])
-                       for i, x in enumerate(h)])
+        P0 = np.array([r.mode_matrix(lam, theta, 0.0, 0.0, self.method, partials=c[..., 0]) for c in C])
+        Pa = np.array([r.mode_matrix(lam, theta, 0.0, 0.0, self.method, partials=c[..., 0] + c[..., 1])
+                       for c in C])
         return P0, Pa - P0
 
     def _branches_polynomial(self, lam, Dr, kappa, C):
@@ -488,7 +487,7 @@ class NeutralSolver:
                 return signs, pa, pb, kappa
             ab = self._branches_polynomial(lam, Dr, kappa, C)
         else:
-            P0, P1 = self._branches_generic(theta, lam, np.zeros(C.shape[0]), C)
+            P0, P1 = self._branches_generic(theta, lam, C)
             with np.errstate(divide="ignore", invalid="ignore"):
                 ab = np.linalg.eigvals(-np.linalg.solve(P1, P0))
         ab = match_branches(np.where(np.isfinite(ab), ab, 1e300))
