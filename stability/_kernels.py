@@ -19,13 +19,15 @@ __all__ = ["branch_scan", "match_branches", "phase_steps"]
 
 @njit(parallel=True, cache=True)
 def branch_scan(lam, Dr, kappa, c0, c1):  # pragma: no cover - compiled
-    """On the grid: ``sign Im(num_j conj(den_j))`` per branch (int8, shape ``(H, G, n)``) and
-    the phases of ``prod_j num_j`` and ``prod_j den_j`` (shape ``(H, G)``)."""
+    """On the grid: ``sign Im(num_j conj(den_j))`` per branch (int8, shape ``(H, G, n)``) and,
+    per grid interval (shape ``(G - 1,)``), the largest turn over the rows of the phase of
+    ``prod_j num_j`` or of ``prod_j den_j`` (fast turning marks near-axis zeros or poles)."""
     H, G, n = c0.shape[0], lam.shape[0], kappa.shape[1]
     signs = np.empty((H, G, n), dtype=np.int8)
-    pnum = np.empty((H, G))
-    pden = np.empty((H, G))
+    turn = np.zeros((H, G - 1))
     for i in prange(H):
+        pn = 0.0
+        pd = 0.0
         for g in range(G):
             L = lam[g]
             an = 1.0 + 0j
@@ -40,9 +42,23 @@ def branch_scan(lam, Dr, kappa, c0, c1):  # pragma: no cover - compiled
                 if j % 8 == 7:  # keep the running products in range
                     an /= abs(an) + 1e-300
                     ad /= abs(ad) + 1e-300
-            pnum[i, g] = math.atan2(an.imag, an.real)
-            pden[i, g] = math.atan2(ad.imag, ad.real)
-    return signs, pnum, pden
+            qn = math.atan2(an.imag, an.real)
+            qd = math.atan2(ad.imag, ad.real)
+            if g > 0:
+                turn[i, g - 1] = max(abs(_wrapped(qn - pn)), abs(_wrapped(qd - pd)))
+            pn = qn
+            pd = qd
+    jump = np.zeros(G - 1)
+    for i in range(H):
+        for g in range(G - 1):
+            jump[g] = max(jump[g], turn[i, g])
+    return signs, jump
+
+
+@njit(cache=True)
+def _wrapped(x):  # pragma: no cover - compiled
+    """``x`` wrapped into ``[-pi, pi)``."""
+    return (x + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @njit(cache=True)

@@ -467,14 +467,14 @@ class NeutralSolver:
         return pos if real else np.concatenate((-pos[::-1], pos))
 
     def _evaluate(self, theta, omega, C):
-        """Signs of every branch's ``Im a_j`` and two smooth phases per grid point.
+        """Signs of every branch's ``Im a_j`` per grid point, and how fast the branches turn.
 
-        Returns ``(signs, phase_a, phase_b, data)``: ``signs`` of shape ``(H, G, n)`` changes
-        where branch ``j`` becomes real (branches are continued along the grid, so a change is
-        seen even when two branches cross the real axis between the same points);
-        ``phase_a``, ``phase_b`` of shape ``(H, G)`` are phases of symmetric functions of the
-        branches (products of the factors' ends) whose fast turning marks near-axis zeros or
-        poles; ``data`` is what :meth:`_candidates` needs.
+        Returns ``(signs, jump, data)``: ``signs`` of shape ``(H, G, n)`` changes where branch
+        ``j`` becomes real (branches are continued along the grid, so a change is seen even
+        when two branches cross the real axis between the same points); ``jump`` of shape
+        ``(G - 1,)`` is the largest turn, over the rows, of the phases of two symmetric
+        functions of the branches (products of the factors' ends) between neighbouring points:
+        fast turning marks near-axis zeros or poles; ``data`` is what :meth:`_candidates` needs.
         """
         lam = 1j * omega
         if self._fast:
@@ -483,8 +483,8 @@ class NeutralSolver:
                 kappa = match_branches(kappa[None])[0]
             Dr = self.method.factor(lam, self.ring.reaction_delay)
             if self._degree == 1:
-                signs, pa, pb = branch_scan(lam, Dr, kappa, C[:, 0, :, 0], C[:, 0, :, 1])
-                return signs, pa, pb, kappa
+                signs, jump = branch_scan(lam, Dr, kappa, C[:, 0, :, 0], C[:, 0, :, 1])
+                return signs, jump, kappa
             ab = self._branches_polynomial(lam, Dr, kappa, C)
         else:
             P0, P1 = self._branches_generic(theta, lam, C)
@@ -499,7 +499,8 @@ class NeutralSolver:
             pa = np.angle(np.prod(fin / (np.abs(fin) + 1e-300), axis=-1))
             shifted = fin - self._s_max
             pb = np.angle(np.prod(shifted / (np.abs(shifted) + 1e-300), axis=-1))
-        return signs, pa, pb, ab
+        jump = np.maximum(np.abs(_wrap(np.diff(pa, axis=-1))), np.abs(_wrap(np.diff(pb, axis=-1)))).max(axis=0)
+        return signs, jump, ab
 
     def _scan(self, mi, theta, real, R, w_lo, C, fine):
         """Candidate crossings of mode ``theta``: sign changes of each branch's ``Im a_j`` on a
@@ -507,8 +508,7 @@ class NeutralSolver:
         omega = self._omega_grid(R, real, w_lo, fine)
         limit = np.pi / 8 * 0.5 ** fine
         for _ in range(12):
-            signs, pa, pb, data = self._evaluate(theta, omega, C)
-            jump = np.maximum(np.abs(_wrap(np.diff(pa, axis=-1))), np.abs(_wrap(np.diff(pb, axis=-1)))).max(axis=0)
+            signs, jump, data = self._evaluate(theta, omega, C)
             lo, hi = omega[:-1], omega[1:]
             flag = (jump > limit) & (lo * hi > 0) & (hi - lo > 1e-12 * np.abs(hi))
             if not flag.any():
@@ -815,11 +815,17 @@ class NeutralSolver:
     def _factor_steps(self, theta, pts, k0, pv):
         """Factor by factor, the phase steps along each row of points ``pts`` (shape ``(S, T)``)
         that starts where the eigenvalues are ``k0`` (ordered as on the path): the steps summed
-        over factors, whether a factor turned by more than ``pi/4``, and the ordered eigenvalues."""
-        kappa = self._kappa(theta, pts)
+        over factors, whether a factor turned by more than ``pi/4``, and the ordered eigenvalues.
+
+        Rows of many headways share their segment: ``K``'s eigenvalues (and their continuation)
+        depend on the points only, so they are computed once per distinct segment."""
         if len(self.ring.lags) > 1:
-            kappa[:, 0] = k0
-            kappa = match_branches(kappa)
+            _, first, inverse = np.unique(pts[:, [0, -1]], axis=0, return_index=True, return_inverse=True)
+            kappa = self._kappa(theta, pts[first]).copy()
+            kappa[:, 0] = k0[first]
+            kappa = match_branches(kappa)[np.ravel(inverse)]
+        else:
+            kappa = self._kappa(theta, pts)
         Dr = self.method.factor(pts, self.ring.reaction_delay)[..., None]
         c = pv[:, 0, :]
         L = pts[..., None]

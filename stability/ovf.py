@@ -36,9 +36,10 @@ class OptimalVelocity:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_V", sp.lambdify(_h, self.expression, "numpy"))
-        object.__setattr__(
-            self, "_dV", sp.lambdify(_h, sp.diff(self.expression, _h), "numpy")
-        )
+        # Heaviside as NumPy's: SymPy's own printing rewrites it through a Piecewise and
+        # simplify, which costs half a second per function
+        modules = [{"Heaviside": lambda x, h0=0.5: np.heaviside(x, h0)}, "numpy"]
+        object.__setattr__(self, "_dV", sp.lambdify(_h, sp.diff(self.expression, _h), modules))
 
     def __reduce__(self):
         # rebuilt from the constructor's fields: the lambdified functions do not pickle
