@@ -161,7 +161,7 @@ def config_from_args(args: argparse.Namespace):
     from stability import Arrangement, CosineOVF, PlatoonModel, parse_arrangement
     from stability.models import resolve_base
 
-    from stability.sweep_stability import unused_model_options
+    from stability.model_parameters import unused_model_options
 
     from .config import DelayNoise, Perturbation, RingConfig
     from .scenarios import scenario

@@ -25,16 +25,16 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from itertools import product
-from typing import Any, ClassVar, Iterable
+from typing import Any, ClassVar
 
 import numpy as np
 
-from stability import CarFollowingModel, ovm
-from stability.sweep import Grid, Parameter, SweepRun, SweepTask, Variable, run_sweep
-from stability.sweep_stability import (MODEL_PARAMETERS, _arrangement_defaults, _cell, _model,
-                                       _normalize_arrangements, check_model_effects)
+from stability.base import CarFollowingModel, ovm
+from stability.model_parameters import MODEL_PARAMETERS, PlatoonSweepTask, explicit_parameters
+from stability.sweeps import Grid, Parameter, SweepRun, Variable, run_sweep
 
 from .config import DelayNoise, Perturbation, RingConfig
 from .limits import check_workload, estimate_workload
@@ -110,7 +110,7 @@ _KERNEL_LOCK = threading.Lock()
 
 
 @dataclass(eq=False)
-class SimulationTask(SweepTask):
+class SimulationTask(PlatoonSweepTask):
     """Ring-road runs at each point of a grid.
 
     Parameters
@@ -130,7 +130,7 @@ class SimulationTask(SweepTask):
     the cap). A time step beyond the stability limit with the nonlinear modifications on is
     reported in :attr:`warnings`.
 
-    Sweep parameters (:class:`~stability.sweep.Grid` names, ``ringsim`` defaults): ``N`` (5) or
+    Sweep parameters (:class:`~stability.sweeps.grid.Grid` names, ``ringsim`` defaults): ``N`` (5) or
     ``arrangement``, ``connection`` ("none"), ``p``, ``delay``, ``delay_bwd``,
     ``reaction_delay``, ``a`` (0.6), ``h`` (22) or ``L``, ``vehicles`` (120), ``T`` (4000),
     ``dt``, ``seed`` (0), ``a_max``, ``a_brake``, ``tau_safe``, ``vehicle_length``,
@@ -147,9 +147,7 @@ class SimulationTask(SweepTask):
     (2, 660.0, None)
     """
 
-    base: CarFollowingModel | None = None
     force: bool = False
-    _cache: dict = field(default_factory=dict, init=False, repr=False)
     _warnings: list = field(default_factory=list, init=False, repr=False)
 
     kind: ClassVar[str] = "simulate"
@@ -157,26 +155,24 @@ class SimulationTask(SweepTask):
     chunk_cap: ClassVar[int] = 500
     unit: ClassVar[str] = "runs"
 
-    def __post_init__(self) -> None:
-        if self.base is None:
-            self.base = ovm()
-
     # -- grid -----------------------------------------------------------------------------------
     def defaults(self, given: set[str]) -> dict[str, Any]:
         if "h" in given and "L" in given:
             raise ValueError("give either h or L, not both")
-        out = _arrangement_defaults(self, given)
+        out = super().defaults(given)
         out.pop("h" if "L" in given else "L", None)
         return out
+
+    def noise_kinds(self, grid: Grid) -> list[str]:
+        return grid.values_of("delay_noise")
 
     def prepare(self, grid: Grid) -> Grid:
         """The grid validated and completed (see the class docstring for the checks)."""
         given = grid.given()
-        out = super().prepare(_normalize_arrangements(grid) if "arrangement" in given else grid)
+        out = super().prepare(grid)
         fixed = out.fixed_dict
-        check_model_effects(out, given, _values(out, "delay_noise"))
-        given = {n for n in given if n in out.names or fixed.get(n) != self.parameters[n].default}
-        if all(k == "none" for k in _values(out, "delay_noise")):
+        given = explicit_parameters(out, given, self.parameters)
+        if all(k == "none" for k in out.values_of("delay_noise")):
             for name in ("delay_noise_scale", "delay_noise_hold"):
                 if name in given:
                     raise ValueError(f"{name}: no effect without random delays (delay_noise)")
@@ -226,7 +222,7 @@ class SimulationTask(SweepTask):
         from .scheme import step_limit
 
         warnings: list[str] = []
-        limits: dict[tuple, object] = {}
+        limits: dict[tuple[Any, ...], Any] = {}
         choices = []
         for ax in grid.axes:
             vals = list(ax.values)
@@ -260,11 +256,8 @@ class SimulationTask(SweepTask):
                 raise ValueError(f"{exc} (at {where})" if where else str(exc)) from None
         self._warnings = warnings
 
-    def identity(self) -> dict[str, Any]:
-        return {"base": self.base.name, "law": repr(self.base.law)}
-
     def attrs(self, grid: Grid) -> dict[str, Any]:
-        return {"base_model": self.base.name, "base_law": str(self.base.law), "seed_rule": SEED_RULE,
+        return {**super().attrs(grid), "seed_rule": SEED_RULE,
                 "save_interval": "none (metrics are measured at every step)"}
 
     def variables(self, grid: Grid) -> list[Variable]:
@@ -273,10 +266,7 @@ class SimulationTask(SweepTask):
     # -- evaluation -----------------------------------------------------------------------------
     def config(self, pt: dict[str, Any]) -> RingConfig:
         """The run of one point (``ValueError`` if its parameters are inconsistent)."""
-        if len(self._cache) > 4096:
-            self._cache.clear()
-        model = _model(pt, self.base, self._cache)
-        cell = _cell(pt, self._cache)
+        model, cell = self.model(pt), self.cell(pt)
         L = pt["L"] if pt.get("L") is not None else pt["h"] * pt["vehicles"]
         noise = None
         if pt["delay_noise"] != "none":
@@ -304,13 +294,6 @@ class SimulationTask(SweepTask):
         return {v.name: np.asarray(table[v.name], dtype=v.dtype) for v in _VARIABLES}
 
 
-def _values(grid: Grid, name: str) -> list:
-    for ax in grid.axes:
-        if ax.name == name:
-            return list(ax.values)
-    return [grid.fixed_dict.get(name)]
-
-
 def _batches(configs: list[RingConfig], limit: int) -> list[list[RingConfig]]:
     """Consecutive runs in batches of at most ``limit`` estimated bytes (at least one run each)."""
     out: list[list[RingConfig]] = []
@@ -331,7 +314,7 @@ def simulation_sweep(out=None, *, base: CarFollowingModel | None = None, chunk: 
     """Run a simulation sweep: ``params`` are the grid (lists are axes, scalars fixed values).
 
     See :class:`SimulationTask` for the parameters and ``force``, and
-    :func:`stability.sweep.run_sweep` for the other arguments.
+    :func:`stability.sweeps.runner.run_sweep` for the other arguments.
 
     Examples
     --------
@@ -340,6 +323,6 @@ def simulation_sweep(out=None, *, base: CarFollowingModel | None = None, chunk: 
     >>> run.dataset["settled"].dims, run.computed, run.dataset.attrs["vehicles"]
     (('delay', 'seed'), 6, 32)
     """
-    return run_sweep(SimulationTask(base=base, force=force), Grid.of(**params), out, chunk=chunk,
-                     workers=workers, scheduler=scheduler, progress=progress, on_chunk=on_chunk,
-                     fresh=fresh)
+    task = SimulationTask(base=ovm() if base is None else base, force=force)
+    return run_sweep(task, Grid.of(**params), out, chunk=chunk, workers=workers, scheduler=scheduler,
+                     progress=progress, on_chunk=on_chunk, fresh=fresh)

@@ -1,11 +1,13 @@
 """``platoon-sweep``: parameter sweeps of the stability engine or the simulator, to NetCDF.
 
-A thin layer over :func:`stability.sweep.run_sweep` with :class:`stability.sweep_stability.StabilityTask`
-(``platoon-sweep stability``) or :class:`simulate.sweep.SimulationTask` (``platoon-sweep simulate``):
-parse, call, print the summary; bad input is one line on stderr and exit code 2 (checked before
-any work: values, options without effect at any point of the grid, and for simulations what
-``ringsim`` refuses, per point; ``--force`` lifts the size limits), Ctrl-C one line and exit
-code 130 (see :mod:`stability.sweep_executors` for the workers).
+A thin layer over :func:`stability.sweeps.runner.run_sweep` with
+:class:`stability.sweep_stability.StabilityTask` (``platoon-sweep stability``) or
+:class:`simulate.sweep.SimulationTask` (``platoon-sweep simulate``): parse, call, print the
+summary; bad input is one line on stderr and exit code 2 (checked before any work: values,
+options without effect at any point of the grid, for simulations what ``ringsim`` refuses, per
+point, and the optional packages of the ``sweep`` extra that the run needs; ``--force`` lifts
+the size limits), Ctrl-C one line and exit code 130 (see :mod:`stability.sweeps.executors` for
+the workers).
 
 Value syntax of every swept option (the option names are those of ``stabmap`` and ``ringsim``):
 ``0.35`` (one value: a fixed parameter, in the Dataset's attributes), ``0,0.35,0.8`` or
@@ -20,13 +22,16 @@ import argparse
 import os
 import re
 import sys
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from stability.sweep_executors import caused_by_interrupt
+from stability.command import ignore_further_interrupts
+from stability.sweeps import MissingExtraError, caused_by_interrupt
 
-from .command import ignore_further_interrupts
+if TYPE_CHECKING:
+    from stability.model_parameters import PlatoonSweepTask
 
 __all__ = ["main", "build_parser", "grid_from_args"]
 
@@ -41,7 +46,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 # option, parameter, kind, help; the kind is float, int, str, or "spec" (arrangements)
-_MODEL = [
+_Row = tuple[str, str, Any, str]
+_MODEL: list[_Row] = [
     ("--N", "N", int, "platoon size(s) of identical CAV platoons"),
     ("--arrangement", "arrangement", "spec", "cell(s) of platoons instead of --N, front to back "
      "('6,1,1': a platoon of 6 then two HDVs; 'SIZExCOUNT' repeats); several separated by spaces or ';'"),
@@ -50,7 +56,7 @@ _MODEL = [
     ("--delay-bwd", "delay_bwd", float, "backward delay t_db, s"),
     ("--reaction-delay", "reaction_delay", float, "reaction time of every vehicle, s"),
 ]
-_STABILITY = [
+_STABILITY: list[_Row] = [
     ("--model", "connection", str, "connection(s): ovm, none, front, twoway"),
     *_MODEL,
     ("--delay-method", "method", str, "delay treatment(s): exact, pade:K, taylor"),
@@ -59,7 +65,7 @@ _STABILITY = [
      "stable intervals; as a list, no intervals (they do not depend on a)"),
     ("--ring-vehicles", "ring_vehicles", int, "finite ring(s) of M vehicles"),
 ]
-_SIMULATE = [
+_SIMULATE: list[_Row] = [
     ("--model", "connection", str, "connection(s): ovm, none, front, twoway"),
     *_MODEL,
     ("--a", "a", float, "sensitivity a, 1/s"),
@@ -200,7 +206,7 @@ def _base(args):
 
 def grid_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """The sweep's parameters from parsed arguments: lists for dimensions, scalars for fixed."""
-    from stability.sweep import parse_values
+    from stability.sweeps import parse_values
 
     table = _STABILITY if args.command == "stability" else _SIMULATE
     params: dict[str, Any] = {}
@@ -255,7 +261,7 @@ def _option_names(msg: str, table) -> str:
 def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    from stability.sweep import Grid, run_sweep
+    from stability.sweeps import Grid, check_extras, run_sweep
 
     from .progress import Progress
 
@@ -263,7 +269,9 @@ def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
     table = _STABILITY if args.command == "stability" else _SIMULATE
     state["table"] = table
     _check_run_options(args)
+    check_extras(out=args.out, workers=args.workers, scheduler=args.scheduler)
     base = _base(args)
+    task: PlatoonSweepTask
     if args.command == "stability":
         from stability.sweep_stability import StabilityTask
 
@@ -316,7 +324,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     state: dict = {}
     try:
         return run(argv, state)
-    except (ValueError, NotImplementedError, ConnectionError) as exc:
+    except (ValueError, NotImplementedError, ConnectionError, MissingExtraError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"{PROG}: error: {_option_names(msg, state.get('table', []))}", file=sys.stderr)
         return 2

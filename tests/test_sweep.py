@@ -13,8 +13,8 @@ from threadpoolctl import threadpool_limits
 from stability import Arrangement, LinearRing, PlatoonModel, parse_arrangement
 from stability.maps import stability_map
 from stability.roots import rightmost_root, ring_modes
-from stability.sweep import Grid, Parameter, parse_values, run_sweep, sweep_key
 from stability.sweep_stability import StabilityTask, stability_sweep
+from stability.sweeps import Grid, Parameter, parse_values, run_sweep, sweep_key
 
 
 # -- value syntax and grids -------------------------------------------------------------------
@@ -423,7 +423,7 @@ def test_output_names_are_checked_first(tmp_path, name, match):
 
 # -- Ctrl-C inside compiled code ----------------------------------------------------------------
 def test_an_interrupt_surfacing_as_system_error_is_an_interrupt():
-    from stability.sweep_executors import caused_by_interrupt, evaluate_chunk
+    from stability.sweeps import caused_by_interrupt, evaluate_chunk
 
     class Interrupted(StabilityTask):
         def evaluate(self, grid, indices):

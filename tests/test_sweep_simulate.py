@@ -16,11 +16,10 @@ import pytest
 import xarray as xr
 
 from simulate import simulate
-from simulate.cli import build_parser as ringsim_parser
-from simulate.cli import config_from_args
+from simulate.cli import build_parser as ringsim_parser, config_from_args
 from simulate.sweep import SimulationTask, simulation_sweep
 from simulate.sweep_cli import main
-from stability.sweep import Grid
+from stability.sweeps import Grid
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP = [sys.executable, "-m", "simulate.sweep_cli"]

@@ -1,6 +1,7 @@
 """Where the chunks of a sweep run: this process, local worker processes, or a Dask cluster.
 
-Used by :func:`stability.sweep.run_sweep`. Each executor is a context manager whose ``run``
+Used by :func:`stability.sweeps.runner.run_sweep` through :func:`make_executor`; every executor
+is an :class:`~stability.sweeps.protocols.Executor`. Each executor is a context manager whose ``run``
 takes an iterator of chunks (arrays of point indices) and yields ``(indices, values)`` as chunks
 finish, in any order; at most a few chunks per worker are in flight, so memory stays bounded
 and an interruption loses little. Workers receive the task and grid once, pickled with
@@ -29,32 +30,38 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import hashlib
+import importlib
 import itertools
 import multiprocessing
 import os
 import signal
 import threading
-from typing import TYPE_CHECKING, Any, Iterator
+from collections.abc import Iterator
+from typing import Any, Literal
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from .sweep import Grid, SweepTask
+from .protocols import Evaluator, Executor
 
-__all__ = ["Serial", "Processes", "Dask", "evaluate_chunk", "caused_by_interrupt"]
+__all__ = ["Serial", "Processes", "Dask", "make_executor", "evaluate_chunk", "caused_by_interrupt"]
 
-_LOADED: dict[str, tuple] = {}
+_LOADED: dict[str, tuple[Any, Any]] = {}
 _POOL_TASK: list[tuple[str, bytes]] = []
 
 
-def _load(key: str, blob: bytes) -> tuple:
+def _optional(name: str) -> Any:
+    """An optional package (``cloudpickle``, ``distributed``), imported on first use: it may be
+    missing (:mod:`stability.sweeps.extras` says so before a sweep starts) and is slow to import."""
+    return importlib.import_module(name)
+
+
+def _load(key: str, blob: bytes) -> tuple[Any, Any]:
     hit = _LOADED.get(key)
     if hit is None:
-        import cloudpickle
-
         if len(_LOADED) >= 8:
             _LOADED.clear()
-        hit = _LOADED[key] = cloudpickle.loads(blob)
+        hit = _LOADED[key] = _optional("cloudpickle").loads(blob)
     return hit
 
 
@@ -76,15 +83,16 @@ def caused_by_interrupt(exc: BaseException) -> bool:
     (True, False)
     """
     seen: set[int] = set()
-    while exc is not None and id(exc) not in seen:
-        if isinstance(exc, KeyboardInterrupt):
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
             return True
-        seen.add(id(exc))
-        exc = exc.__cause__ or exc.__context__
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
     return False
 
 
-def evaluate_chunk(task: "SweepTask", grid: "Grid", indices: np.ndarray) -> dict[str, np.ndarray]:
+def evaluate_chunk(task: Evaluator, grid: Any, indices: np.ndarray) -> dict[str, np.ndarray]:
     """``task.evaluate`` with one BLAS thread, its output checked against the task's variables.
 
     An exception caused by Ctrl-C (see :func:`caused_by_interrupt`) is raised as the
@@ -146,7 +154,7 @@ _ENV_LOCK = threading.Lock()
 
 
 @contextlib.contextmanager
-def _single_threaded_children():
+def _single_threaded_children() -> Iterator[None]:
     """Spawned children inherit one-thread BLAS/OpenMP/numba settings (as Dask's nanny gives
     its workers) and a blocked ``SIGINT`` (so a Ctrl-C during their start-up is not theirs);
     the parent's environment and signal mask are restored afterwards (a Ctrl-C meanwhile is
@@ -170,7 +178,7 @@ def _single_threaded_children():
 
 
 @contextlib.contextmanager
-def _sigint_deferred():
+def _sigint_deferred() -> Iterator[None]:
     """Hold Ctrl-C back while the workers wind down; raise it afterwards if one came.
 
     Only the main thread can set signal handlers; elsewhere this does nothing.
@@ -196,41 +204,47 @@ class Serial:
     label = "serial"
     slots = 1
 
-    def __init__(self, task: "SweepTask", grid: "Grid") -> None:
+    def __init__(self, task: Evaluator, grid: Any) -> None:
         self.task, self.grid = task, grid
 
-    def __enter__(self):
+    def __enter__(self) -> Serial:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: Any) -> Literal[False]:
         return False
 
-    def run(self, chunks: Iterator[np.ndarray]):
+    def run(self, chunks: Iterator[np.ndarray]) -> Iterator[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        """Evaluate each chunk in turn."""
         for idx in chunks:
             yield idx, evaluate_chunk(self.task, self.grid, idx)
 
 
 class Processes:
-    """A ``ProcessPoolExecutor`` of spawned workers."""
+    """A ``ProcessPoolExecutor`` of ``workers`` spawned processes; ``blob`` is the pickled
+    ``(task, grid)``, loaded once per worker and kept under ``key``."""
 
     def __init__(self, key: str, blob: bytes, workers: int) -> None:
         self.key, self.blob, self.slots = key, blob, workers
         self.label = f"{workers} processes"
         self.pool: cf.ProcessPoolExecutor | None = None
 
-    def __enter__(self):
+    def __enter__(self) -> Processes:
         # spawn, not fork: numba's OpenMP layer and BLAS threads are not fork-safe
         self.pool = cf.ProcessPoolExecutor(self.slots, mp_context=multiprocessing.get_context("spawn"),
                                            initializer=_pool_init, initargs=(self.key, self.blob))
         return self
 
-    def run(self, chunks: Iterator[np.ndarray]):
-        pending: dict[cf.Future, np.ndarray] = {}
+    def run(self, chunks: Iterator[np.ndarray]) -> Iterator[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        """Submit chunks, at most two per worker in flight; yield them as they finish."""
+        pool = self.pool
+        if pool is None:
+            raise RuntimeError("Processes.run outside its with-block")
+        pending: dict[cf.Future[dict[str, np.ndarray]], np.ndarray] = {}
         limit = 2 * self.slots
 
         def submit(n: int) -> None:
             for idx in itertools.islice(chunks, n):
-                pending[self.pool.submit(_pool_chunk, idx)] = idx
+                pending[pool.submit(_pool_chunk, idx)] = idx
 
         with _single_threaded_children():  # workers are spawned by the first submissions
             submit(self.slots)
@@ -243,7 +257,7 @@ class Processes:
                 submit(1)
                 yield idx, values
 
-    def __exit__(self, exc_type, exc, tb):
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> Literal[False]:
         if self.pool is None:
             return False
         if exc_type is None:
@@ -269,16 +283,25 @@ class Processes:
 
 
 class Dask:
-    """A Dask cluster: ``scheduler`` is an address or a ``distributed.Client``."""
+    """A Dask cluster: ``scheduler`` is an address or a ``distributed.Client``; ``blob`` is
+    the pickled ``(task, grid)``, scattered to every worker once.
+
+    ``distributed`` is imported when the executor is entered (it is an optional dependency:
+    :mod:`stability.sweeps.extras`).
+    """
+
+    label = "dask"
+    slots = 1
 
     def __init__(self, key: str, blob: bytes, scheduler: Any) -> None:
         self.key, self.blob, self.scheduler = key, blob, scheduler
-        self.client = None
+        self.client: Any = None  # a distributed.Client once entered
+        self.data: Any = None  # the scattered blob
         self.own = False
-        self.futures: list = []
+        self.futures: list[Any] = []
 
-    def __enter__(self):
-        from distributed import Client
+    def __enter__(self) -> Dask:
+        Client = _optional("distributed").Client
 
         if isinstance(self.scheduler, Client):
             self.client = self.scheduler
@@ -294,8 +317,9 @@ class Dask:
         self.data = self.client.scatter(self.blob, broadcast=True, hash=False)
         return self
 
-    def run(self, chunks: Iterator[np.ndarray]):
-        from distributed import as_completed
+    def run(self, chunks: Iterator[np.ndarray]) -> Iterator[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        """Submit chunks, a few per worker thread in flight; yield them as they finish."""
+        as_completed = _optional("distributed").as_completed
 
         pending: dict[str, np.ndarray] = {}
         ac = as_completed(loop=self.client.loop)
@@ -315,7 +339,7 @@ class Dask:
             submit(1)
             yield idx, values
 
-    def __exit__(self, exc_type, exc, tb):
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> Literal[False]:
         if self.client is None:
             return False
         with _sigint_deferred():  # a second Ctrl-C must not leave the client half closed
@@ -326,3 +350,22 @@ class Dask:
                 with contextlib.suppress(Exception):
                     self.client.close()
         return False
+
+
+def make_executor(task: Evaluator, grid: Any, *, workers: int = 1, scheduler: Any = None) -> Executor:
+    """The executor of a sweep: :class:`Dask` with a ``scheduler``, :class:`Processes` with
+    more than one worker, else :class:`Serial`.
+
+    The parallel ones get ``(task, grid)`` pickled once with ``cloudpickle`` (an optional
+    dependency: :mod:`stability.sweeps.extras`).
+
+    Examples
+    --------
+    >>> make_executor(None, None).label
+    'serial'
+    """
+    if scheduler is None and workers <= 1:
+        return Serial(task, grid)
+    blob = _optional("cloudpickle").dumps((task, grid))
+    key = hashlib.sha1(blob).hexdigest()
+    return Dask(key, blob, scheduler) if scheduler is not None else Processes(key, blob, workers)
