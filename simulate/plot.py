@@ -1,18 +1,28 @@
-"""Figures like the paper's: headways of selected vehicles, speed envelope, space-time diagram."""
+"""Figures like the paper's: headways of selected vehicles, speed envelope, space-time diagram.
+
+The panels are drawn on physical scales, not on the data's own range: headways and speeds from
+0 to twice their equilibrium values (or the largest value reached), so that a settled ring is a
+flat band and an unsettled one a wide spread, in every figure alike. Panels of one figure that
+show the same quantity share one scale (:func:`plot_comparison`, :func:`common_ylim`); the
+space-time diagram is a speed field (:func:`plot_space_time`) on the same speed scale as the
+speed panel, in which stop-and-go waves show as stripes.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
 from stability.io import atomic_outputs, check_output_path
+from stability.plot import arrangement_words
 
 from .result import SimulationResult
 
 __all__ = ["headway_window", "plot_headways", "plot_speed_range", "plot_space_time",
-           "plot_summary", "figure_paths", "panel_figures", "save_figures", "FIGURE_FORMATS"]
+           "plot_summary", "plot_comparison", "common_ylim", "headway_scale", "speed_scale",
+           "figure_paths", "panel_figures", "save_figures", "FIGURE_FORMATS"]
 
 
 def headway_window(result: SimulationResult, tail: float = 200.0, minimum: float = 10.0) -> tuple[float, float]:
@@ -42,11 +52,54 @@ def _axes(ax):
     return ax
 
 
+def _scale(equilibrium: float, values: np.ndarray) -> tuple[float, float]:
+    """From 0 (or the smallest value, if negative) to twice the equilibrium value (or the
+    largest value): equal for every run at one equilibrium, wider only where the run goes."""
+    finite = values[np.isfinite(values)]
+    lo = min(0.0, float(finite.min())) if finite.size else 0.0
+    hi = max(2.0 * float(equilibrium), float(finite.max()) if finite.size else 0.0)
+    return lo, hi if hi > lo else lo + 1.0
+
+
+def _padded(lim: tuple[float, float]) -> tuple[float, float]:
+    """Axis limits with room above the scale, so a curve at its top is not drawn on the frame."""
+    return lim[0], lim[1] + 0.04 * (lim[1] - lim[0])
+
+
+def headway_scale(result: SimulationResult, window: tuple[float, float] | None = None) -> tuple[float, float]:
+    """The headway axis of :func:`plot_headways`, m: 0 to twice the largest equilibrium headway
+    (or the largest headway in the time window, default :func:`headway_window`).
+
+    Examples
+    --------
+    >>> from simulate import RingConfig, simulate
+    >>> headway_scale(simulate(RingConfig(T=20.0)))
+    (0.0, 44.0)
+    """
+    t0, t1 = headway_window(result) if window is None else window
+    sel = (result.t >= t0) & (result.t <= t1)
+    return _scale(float(np.max(result.eq_headway)), result.headway[sel])
+
+
+def speed_scale(result: SimulationResult) -> tuple[float, float]:
+    """The speed axis of :func:`plot_speed_range` and the colour scale of
+    :func:`plot_space_time`, m/s: 0 to twice the equilibrium speed (or the top speed reached).
+
+    Examples
+    --------
+    >>> from simulate import RingConfig, simulate
+    >>> [round(x, 9) for x in speed_scale(simulate(RingConfig(T=20.0)))]  # equilibrium 10 m/s
+    [0.0, 20.0]
+    """
+    return _scale(result.eq_speed, result.v)
+
+
 def plot_headways(result: SimulationResult, ax=None, vehicles: Sequence[int] | None = None,
-                  every: int = 6, window: tuple[float, float] | None = None):
+                  every: int = 6, window: tuple[float, float] | None = None, *,
+                  ylim: tuple[float, float] | None = None):
     """Headways of selected vehicles against time (default every 6th vehicle, the paper's window).
 
-    Returns the axes.
+    ``ylim`` defaults to :func:`headway_scale` (with a little room above). Returns the axes.
     """
     ax = _axes(ax)
     M = result.x.shape[1]
@@ -55,55 +108,218 @@ def plot_headways(result: SimulationResult, ax=None, vehicles: Sequence[int] | N
     sel = (result.t >= t0) & (result.t <= t1)
     h = result.headway[sel][:, idx]
     ax.plot(result.t[sel], h, lw=0.8)
+    ax.set_ylim(_padded(headway_scale(result, (t0, t1))) if ylim is None else ylim)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("headway (m)")
     ax.set_title(f"headways of {len(idx)} vehicles")
     return ax
 
 
-def plot_speed_range(result: SimulationResult, ax=None):
-    """Minimum and maximum speed over all vehicles against time. Returns the axes."""
+def plot_speed_range(result: SimulationResult, ax=None, *, ylim: tuple[float, float] | None = None):
+    """Minimum and maximum speed over all vehicles against time.
+
+    ``ylim`` defaults to :func:`speed_scale` (with a little room above). Returns the axes.
+    """
     ax = _axes(ax)
     vmin, vmax = result.speed_range()
     ax.plot(result.t, vmax, label="max speed", lw=0.9)
     ax.plot(result.t, vmin, label="min speed", lw=0.9)
+    ax.set_ylim(_padded(speed_scale(result)) if ylim is None else ylim)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("speed (m/s)")
     ax.legend(loc="best", fontsize="small")
     return ax
 
 
-def plot_space_time(result: SimulationResult, ax=None, max_frames: int = 1000, cmap: str = "viridis"):
-    """Space-time diagram (position on the ring against time) coloured by speed.
+def _speed_field(result: SimulationResult, frames: slice, bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Speed at ``bins`` positions around the ring at each frame, shape ``(bins, frames)``:
+    linear between the vehicles on either side (the ring is periodic)."""
+    L = result.config.L
+    grid = (np.arange(bins) + 0.5) * (L / bins)
+    pos = np.mod(result.x[frames], L)
+    v = result.v[frames]
+    field = np.empty((bins, len(pos)))
+    for k in range(len(pos)):
+        order = np.argsort(pos[k], kind="stable")
+        field[:, k] = np.interp(grid, pos[k][order], v[k][order], period=L)
+    return grid, field
 
-    At most ``max_frames`` evenly spaced stored frames are drawn. Returns the axes.
+
+def plot_space_time(result: SimulationResult, ax=None, max_frames: int = 1000, cmap: str = "viridis", *,
+                    y: str = "position", bins: int | None = None, clim: tuple[float, float] | None = None,
+                    colorbar: bool = True):
+    """Space-time diagram: speed as colour over time (x) and position on the ring (y).
+
+    A ``pcolormesh`` of the speed field, in which waves show as stripes: with ``y="position"``
+    the speed at ``bins`` positions around the ring (linear between neighbouring vehicles;
+    default two per vehicle, 100 to 600); with ``y="vehicle"`` each vehicle's own speed, by
+    vehicle number. At most ``max_frames`` evenly spaced stored frames are drawn.
+
+    Parameters
+    ----------
+    result : SimulationResult
+    ax : matplotlib Axes, optional
+    max_frames : int
+    cmap : str
+        Colour map of the speed.
+    y : {"position", "vehicle"}
+    bins : int, optional
+        Positions around the ring (``y="position"``).
+    clim : (float, float), optional
+        Colour scale, m/s; default :func:`speed_scale`.
+    colorbar : bool
+        Add a colour bar (labelled speed).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        Holding one ``QuadMesh``.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> from simulate import RingConfig, simulate
+    >>> ax = plot_space_time(simulate(RingConfig(T=20.0)), y="vehicle")
+    >>> type(ax.collections[0]).__name__, ax.get_ylabel()
+    ('QuadMesh', 'vehicle')
     """
+    if y not in ("position", "vehicle"):
+        raise ValueError(f"y={y!r}: expected 'position' or 'vehicle'")
     ax = _axes(ax)
-    F = len(result.t)
-    step = max(1, int(np.ceil(F / max_frames)))
-    t = result.t[::step]
-    pos = np.mod(result.x[::step], result.config.L)
-    v = result.v[::step]
-    tt = np.broadcast_to(t[:, None], pos.shape)
-    sc = ax.scatter(tt.ravel(), pos.ravel(), c=v.ravel(), s=0.5, cmap=cmap, marker=".",
-                    linewidths=0, rasterized=True)
-    ax.figure.colorbar(sc, ax=ax, label="speed (m/s)")
+    F, M = result.v.shape
+    frames = slice(None, None, max(1, int(np.ceil(F / max_frames))))
+    t = result.t[frames]
+    if y == "position":
+        nbins = int(np.clip(2 * M, 100, 600)) if bins is None else int(bins)
+        if nbins < 1:
+            raise ValueError(f"bins={bins!r}: expected an integer >= 1")
+        yy, speed = _speed_field(result, frames, nbins)
+        ax.set_ylim(0.0, result.config.L)
+        ax.set_ylabel("position on the ring (m)")
+    else:
+        yy, speed = np.arange(M), result.v[frames].T
+        ax.set_ylim(-0.5, M - 0.5)
+        ax.set_ylabel("vehicle")
+    lo, hi = speed_scale(result) if clim is None else clim
+    mesh = ax.pcolormesh(t, yy, speed, cmap=cmap, vmin=lo, vmax=hi, shading="nearest", rasterized=True)
+    if colorbar:
+        ax.figure.colorbar(mesh, ax=ax, label="speed (m/s)")
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("position (m)")
     return ax
 
 
+def common_ylim(axes) -> tuple[float, float]:
+    """Give ``axes`` one y-scale, the union of their limits (so that panels of one quantity
+    compare at a glance). Returns the limits.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import matplotlib.pyplot as plt
+    >>> fig, (a, b) = plt.subplots(1, 2)
+    >>> _ = a.set_ylim(0, 1), b.set_ylim(-1, 0.5)
+    >>> common_ylim([a, b]), tuple(map(float, b.get_ylim()))
+    ((-1.0, 1.0), (-1.0, 1.0))
+    >>> plt.close(fig)
+    """
+    axes = list(np.ravel(axes))
+    lims = np.array([ax.get_ylim() for ax in axes], dtype=float)
+    out = (float(lims.min()), float(lims.max()))
+    for ax in axes:
+        ax.set_ylim(out)
+    return out
+
+
 def plot_summary(result: SimulationResult):
-    """One figure with the three panels. Returns the figure."""
+    """One figure with the three panels (headways, speed range, space-time). The speed panel
+    and the space-time colours share one speed scale. Returns the figure."""
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(3, 1, figsize=(7, 9), constrained_layout=True)
+    speeds = speed_scale(result)
     plot_headways(result, axes[0])
-    plot_speed_range(result, axes[1])
-    plot_space_time(result, axes[2])
+    plot_speed_range(result, axes[1], ylim=_padded(speeds))
+    plot_space_time(result, axes[2], clim=speeds)
     m = result.metrics
     state = f"settled at {m.settling_time:g} s" if m.settled else "not settled"
-    fig.suptitle(f"{result.config.model.label}; {result.config.arrangement.label}: {state}", fontsize="small")
+    fig.suptitle(f"{result.config.model.label}; {arrangement_words(result.config.arrangement)}: {state}",
+                 fontsize="small")
+    return fig
+
+
+_KINDS = ("headways", "speeds", "spacetime")
+
+
+def plot_comparison(results: Sequence[SimulationResult], kinds: Sequence[str] = ("headways", "speeds"),
+                    titles: Sequence[str] | None = None, every: int = 6, *, figsize=None):
+    """Runs side by side (one column each), one row per kind of panel, each row on one scale.
+
+    Parameters
+    ----------
+    results : sequence of SimulationResult
+    kinds : sequence of {"headways", "speeds", "spacetime"}
+        The rows, top to bottom.
+    titles : sequence of str, optional
+        One per run; default the model, the platoons in words and the settling state.
+    every : int
+        Headway panels: every ``every``-th vehicle.
+    figsize : (float, float), optional
+        Default 3.6 by 3.0 inches per panel.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The rows share their y-axis (``sharey="row"``): a settled ring and an unsettled one
+        differ at a glance. A space-time row shares one colour scale and one colour bar.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> from simulate import RingConfig, simulate
+    >>> from stability import PlatoonModel
+    >>> runs = [simulate(RingConfig(PlatoonModel(m), T=20.0)) for m in ("none", "front")]
+    >>> fig = plot_comparison(runs)
+    >>> len({ax.get_ylim() for ax in fig.axes[:2]}), len({ax.get_ylim() for ax in fig.axes[2:]})
+    (1, 1)
+    """
+    import matplotlib.pyplot as plt
+
+    results = list(results)
+    bad = [k for k in kinds if k not in _KINDS]
+    if bad or not kinds:
+        raise ValueError(f"kinds {list(kinds)!r}: expected some of {', '.join(_KINDS)}")
+    if not results:
+        raise ValueError("plot_comparison needs at least one result")
+    rows, cols = len(kinds), len(results)
+    fig, axes = plt.subplots(rows, cols, figsize=figsize or (3.6 * cols, 3.0 * rows), sharey="row",
+                             constrained_layout=True, squeeze=False)
+    scales = [speed_scale(r) for r in results]
+    speeds = (min(s[0] for s in scales), max(s[1] for s in scales))  # one colour scale per figure
+    for i, kind in enumerate(kinds):
+        lims = []  # each panel's own scale, read before the next panel resets the shared axis
+        for j, r in enumerate(results):
+            ax = axes[i, j]
+            if kind == "headways":
+                plot_headways(r, ax, every=every)
+            elif kind == "speeds":
+                plot_speed_range(r, ax)
+            else:
+                plot_space_time(r, ax, clim=speeds, colorbar=False)
+            lims.append(ax.get_ylim())
+            if titles is not None:
+                ax.set_title(titles[j], fontsize="x-small")
+            else:
+                m, c = r.metrics, r.config
+                state = f"settled {m.settling_time:.0f} s" if m.settled else "not settled"
+                ax.set_title(f"{c.model.label}\n{arrangement_words(c.arrangement)}: {state}", fontsize="x-small")
+            if j:
+                ax.set_ylabel("")
+        axes[i, 0].set_ylim(min(lo for lo, _ in lims), max(hi for _, hi in lims))  # the row's union
+        if kind == "spacetime":
+            fig.colorbar(axes[i, -1].collections[0], ax=list(axes[i]), label="speed (m/s)")
     return fig
 
 

@@ -14,21 +14,25 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 from scipy.optimize import linear_sum_assignment
 
-from stability import (CarFollowingModel, CosineOVF, DelaySystem, LinearRing, PlatoonModel,
-                       parse_arrangement)
+from stability import CarFollowingModel, CosineOVF, DelaySystem, LinearRing, PlatoonModel, parse_arrangement
 from stability.delays import DelayMethod
 from stability.mixed import ring_jacobian
+from stability.plot import plot_peak_gain
 from stability.roots import mode_roots
 from stability.spectral import spectral_eigenvalues
 from stability.state_space import pade_realization, ring_state_space, string_state_space
-from stability.string_stability import (OpenString, head_to_tail_response, head_to_tail_transfer,
-                                        leader_response, leader_transfer, peak_gain, plot_peak_gain)
-from stability.symbols import a as a_sym
-from stability.symbols import dv, v
+from stability.string_stability import (
+    OpenString,
+    head_to_tail_response,
+    head_to_tail_transfer,
+    leader_response,
+    leader_transfer,
+    peak_gain,
+)
+from stability.symbols import a as a_sym, dv, v
 
 OVF = CosineOVF()  # the paper's, the default of every model here
 W = np.array([1e-3, 0.05, 0.2, 0.5, 1.0, 2.0, 5.0])

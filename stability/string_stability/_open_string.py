@@ -1,136 +1,41 @@
-"""Head-to-tail string stability: leader-to-follower transfer functions and the peak-gain test.
+"""The open string: a linearized string of cells behind a prescribed input vehicle, and its
+frequency responses.
 
-The control engineer's view of a platoon model. Cut the ring open: an OPEN STRING of ``K``
-cells (``K n`` vehicles, the cell's platoons repeated front to back) drives behind one vehicle
-whose motion is prescribed, the INPUT vehicle, and a disturbance of that motion travels down
-the string. The string is string stable (head-to-tail, in the L2 sense) when no frequency is
-amplified on the way, ``sup_w |G(i w)| <= 1``.
-
-Input and output
-----------------
-``G(s) = X_out(s) / X_in(s)``, the ratio of the Laplace transforms of the deviations of two
-vehicles' positions from the steady state (``x_j(t) = x*_j(t) + xi_j(t)``, zero initial
-deviations). Speeds and accelerations are ``s`` and ``s^2`` times the positions, so the
-speed-to-speed and acceleration-to-acceleration maps are the same transfer function: one gain
-for all three.
-
-* Input: the vehicle the string's front vehicle follows. That is the vehicle directly ahead,
-  except for a connected leader (``front``, ``twoway``) behind a CAV platoon, which follows the
-  leader of that platoon, ``n_ahead`` gaps ahead (``OpenString.input_gaps``). Its motion is
-  prescribed: nothing the string does acts back on it.
-* Output: a string vehicle, by default the rearmost (string index 0; indices run rear to front,
-  as in a cell: index ``i`` is cell ``i // n`` from the rear, vehicle ``i % n`` of that cell).
-* The rearmost platoon has no platoon behind it: its leader has the law of a leader with no CAV
-  platoon behind (forward term only, weight 1), exactly as :meth:`~stability.platoon.PlatoonModel.laws` treats a
-  leader followed by an HDV. So the head-to-tail transfer is well defined for two-way coupling.
-
-Construction
-------------
-The string's laws are those :meth:`~stability.platoon.PlatoonModel.laws` gives the cell ``[platoon ahead] + K
-cells + [HDV]`` (the platoon ahead gives the front leader its target; the HDV behind says that
-no CAV platoon follows), linearized by :class:`~stability.linear.LinearRing` (the base law's
-partials at the equilibrium, :meth:`~stability.linear.LinearRing.couplings`). Nothing is derived by hand here.
-
-* Frequency responses: the engine's mode matrix ``P(s)`` (:meth:`~stability.linear.LinearRing.mode_matrix`; no
-  coupling wraps around, so ``theta`` plays no role) restricted to the string's rows gives
-  ``P_SS X_S = -p_in X_in``; ``G(i w)`` is one entry of the solution. Any delay treatment; with
-  ``method="exact"`` every delay is the exact factor ``exp(-i w tau)``.
-* Transfer functions (rational delay treatments): each row times its own delay denominators is
-  polynomial, ``alpha_i X_i = beta_i X_f(i) + gamma_i X_b(i)``, with the forward target
-  ``f(i)`` ahead and, for a two-way leader, the backward target ``b(i)`` behind (the leader of
-  the platoon behind, whose forward target is ``i``). Eliminating vehicles rear to front gives
-  ``X_i = T_i X_f(i)`` with ``T_i = beta_i d_b / (alpha_i d_b - gamma_i n_b)``
-  (``T_b = n_b / d_b``), and ``G`` is the product of the ``T_i`` along the path from the output
-  to the input, in which the ``d_b`` of successive vehicles cancel exactly. Without a backward
-  term ``T_i = beta_i / alpha_i`` is the vehicle's own leader-to-follower transfer.
-
-The peak-gain test
-------------------
-For these models ``G(0) = 1`` (a uniform shift of the whole string is a steady state), so the
-supremum is at least 1, and it is often approached as ``w -> 0+``. :func:`peak_gain` therefore
-combines (1) the low-frequency expansion ``|G(i w)|^2 = 1 + c_2 w^2 + c_4 w^4 + ...`` from the
-Taylor series of ``P(s)`` at ``s = 0`` (exact for every treatment), which decides a peak too
-small or too close to 0 for any grid (``c_2 > 0``: gain above 1 for small ``w``); (2) a
-logarithmic frequency grid over eight decades, seeded with the string's pole frequencies and
-the low-frequency estimate of the peak; (3) a bounded scalar optimiser (Brent) around every
-local maximum of the grid. The test is only meaningful for an asymptotically stable string (a
-finite L2 gain); the string's rightmost characteristic root is reported and checked as well.
+:class:`OpenString` builds the string's couplings once; :func:`leader_response` and
+:func:`head_to_tail_response` are ``G(i w)`` with any delay treatment. What the input and
+output are, and how the transfer functions are built: :mod:`stability.string_stability`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg
-from scipy.optimize import minimize_scalar
+from numpy.typing import ArrayLike
 
-from .arrangement import Arrangement, Platoon, parse_arrangement
-from .delays import DelayMethod
-from .linear import Couplings, DelaySystem, LinearRing
-from .platoon import PlatoonModel, VehicleLaw
-from .roots import matrix_polynomial_roots
-from .spectral import spectral_eigenvalues
+from ..arrangement import Arrangement, Platoon
+from ..delays import DelayMethod
+from ..linear import Couplings, DelaySystem, LinearRing
+from ..platoon import PlatoonModel, VehicleLaw
+from ..roots import matrix_polynomial_roots
+from ..spectral import spectral_eigenvalues
+from ._validators import as_arrangement, as_model, check_count, check_index, check_point
 
 if TYPE_CHECKING:  # python-control is imported lazily: importing it costs about a second
     import control
 
-__all__ = ["DEFAULT_PADE", "OpenString", "leader_transfer", "leader_response",
-           "head_to_tail_transfer", "head_to_tail_response", "PeakGain", "peak_gain",
-           "plot_peak_gain"]
+__all__ = ["DEFAULT_PADE", "OpenString", "leader_response", "head_to_tail_response"]
 
 #: Delay treatment of the functions that return rational transfer functions or state spaces.
 DEFAULT_PADE = "pade:4"
 
 
-# -- input normalization ---------------------------------------------------------------------
-def as_model(model: PlatoonModel | str) -> PlatoonModel:
-    """A :class:`PlatoonModel`, or a connection name (``"ovm"``, ``"none"``, ...) with defaults."""
-    if isinstance(model, PlatoonModel):
-        return model
-    if isinstance(model, str):
-        return PlatoonModel(model)  # raises on an unknown connection, naming the choices
-    raise ValueError(f"model must be a PlatoonModel or a connection name, got {model!r}")
-
-
-def as_arrangement(arrangement: Arrangement | str | int) -> Arrangement:
-    """An :class:`~stability.arrangement.Arrangement`, a spec for :func:`parse_arrangement` (``"6,1,1"``; ``1`` is an
-    HDV) or a platoon size ``N`` for :meth:`~stability.arrangement.Arrangement.uniform` (``1`` a connected CAV)."""
-    if isinstance(arrangement, Arrangement):
-        return arrangement
-    if isinstance(arrangement, str):
-        return parse_arrangement(arrangement)
-    if isinstance(arrangement, (int, np.integer)) and not isinstance(arrangement, bool):
-        return Arrangement.uniform(int(arrangement))
-    raise ValueError(f"arrangement must be an Arrangement, a spec like '6,1,1' or a platoon size, "
-                     f"got {arrangement!r}")
-
-
-def check_count(value, name: str) -> int:
-    """``value`` as an int, or ValueError unless it is an integer ``>= 1``."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    return int(value)
-
-
-def check_point(h: float, a: float) -> tuple[float, float]:
-    for name, val, unit in (("headway h", h, "m"), ("sensitivity a", a, "1/s")):
-        if not (isinstance(val, (int, float, np.floating, np.integer)) and np.isfinite(val) and val > 0):
-            raise ValueError(f"{name} must be a finite number > 0 {unit}, got {val!r}")
-    return float(h), float(a)
-
-
-def check_index(value, size: int, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value < size:
-        raise ValueError(f"{name} must be an integer in 0..{size - 1} (rear to front), got {value!r}")
-    return int(value)
-
-
 # -- small polynomial helpers (coefficients highest power first, as in python-control) ---------
-def _product(polys) -> np.ndarray:
-    out = np.ones(1)
+def _product(polys: Iterable[np.ndarray]) -> np.ndarray:
+    out: np.ndarray = np.ones(1)
     for p in polys:
         out = np.polymul(out, p)
     return out
@@ -171,7 +76,7 @@ class OpenString:
     """The linearization of an open string of ``cells`` cells behind a prescribed input vehicle.
 
     Normalizes the inputs and linearizes once; responses and transfer functions are then cheap.
-    See the module docstring for what the input and output are.
+    What the input and output are: :mod:`stability.string_stability`.
 
     Parameters
     ----------
@@ -287,7 +192,7 @@ class OpenString:
         return self._bwd[check_index(vehicle, self.size, "vehicle")] is not None
 
     # -- frequency responses ----------------------------------------------------------------
-    def matrix(self, s, method: DelayMethod | str = "exact") -> np.ndarray:
+    def matrix(self, s: ArrayLike, method: DelayMethod | str = "exact") -> np.ndarray:
         """The string's rows of the engine's mode matrix, columns ``(string..., input)``.
 
         Shape ``s.shape + (K n, K n + 1)``: ``P_SS X_S + p_in X_in = 0``.
@@ -298,21 +203,22 @@ class OpenString:
         cols = list(range(1, N + 1)) + [self._input_col]
         return P[..., 1:N + 1, :][..., cols]
 
-    def response(self, omega, output: int = 0, method: DelayMethod | str = "exact") -> np.ndarray:
+    def response(self, omega: ArrayLike, output: int = 0, method: DelayMethod | str = "exact") -> np.ndarray:
         """``G(i w)``: input vehicle to string vehicle ``output``, batched over ``omega`` (rad/s)."""
         out = check_index(output, self.size, "output vehicle")
         P = self.matrix(1j * np.asarray(omega, dtype=float), method)
         X = np.linalg.solve(P[..., :-1], -P[..., -1:])
         return X[..., out, 0]
 
-    def vehicle_response(self, vehicle: int, omega, method: DelayMethod | str = "exact") -> np.ndarray:
+    def vehicle_response(self, vehicle: int, omega: ArrayLike, method: DelayMethod | str = "exact") -> np.ndarray:
         """String vehicle ``vehicle``'s own transfer from the vehicle it follows, at ``i w``.
 
         Raises ValueError for a two-way leader (it reads two vehicles).
         """
         i = self._one_way(vehicle)
         P = self.matrix(1j * np.asarray(omega, dtype=float), method)
-        return -P[..., i, self._fwd[i]] / P[..., i, i]
+        G: np.ndarray = -P[..., i, self._fwd[i]] / P[..., i, i]
+        return G
 
     def _one_way(self, vehicle: int) -> int:
         if self.two_way(vehicle):
@@ -336,7 +242,9 @@ class OpenString:
         power first. The diagonal entry is ``alpha_i``, the others ``-beta_i``, ``-gamma_i``.
         """
         method = self._rational(method, self.delayed)
-        rat = lambda tau: method.polynomials(float(tau))  # noqa: E731  (ones for tau = 0)
+
+        def rat(tau: float) -> tuple[np.ndarray, np.ndarray]:
+            return method.polynomials(float(tau))  # ones for tau = 0
         n_r, d_r = rat(self.reaction_delay)
         rows = []
         for i in range(self.size):
@@ -394,7 +302,7 @@ class OpenString:
         return _monic(-row[self._fwd[i]], row[i])
 
     def transfer(self, output: int = 0,
-                 method: DelayMethod | str = DEFAULT_PADE) -> "control.TransferFunction":
+                 method: DelayMethod | str = DEFAULT_PADE) -> control.TransferFunction:
         """The head-to-tail ``G(s)`` as a python-control transfer function (inputs ``x_in``)."""
         import control
 
@@ -402,7 +310,7 @@ class OpenString:
         return control.tf(num, den, inputs=["x_in"], outputs=[f"x_{int(output)}"])
 
     def vehicle_transfer(self, vehicle: int,
-                         method: DelayMethod | str = DEFAULT_PADE) -> "control.TransferFunction":
+                         method: DelayMethod | str = DEFAULT_PADE) -> control.TransferFunction:
         """One vehicle's own transfer from the vehicle it follows (python-control)."""
         import control
 
@@ -425,7 +333,7 @@ class OpenString:
             groups.setdefault(c, []).append(i)
         return [tuple(g) for g in groups.values()]
 
-    def delay_system(self, members=None) -> DelaySystem:
+    def delay_system(self, members: Iterable[int] | None = None) -> DelaySystem:
         """Vehicles ``members`` (default all) with every other vehicle and the input held still,
         as a delay system in ``u = (xi, xi')``."""
         members = list(range(self.size)) if members is None else list(members)
@@ -457,10 +365,11 @@ class OpenString:
         """
         method = DelayMethod.parse(method)
         spectral = method.is_exact and self.delayed
-        rows = None if spectral else self.row_polynomials(method)
+        rows = [] if spectral else self.row_polynomials(method)
+        n_nodes = 0 if nodes is None else nodes
         if spectral and nodes is None:
             tau = float(np.max(self._lag)) + self.reaction_delay
-            nodes = int(np.clip(20 + 3 * tau * (1 + float(np.max(np.abs(self._coef)))), 20, 36))
+            n_nodes = int(np.clip(20 + 3 * tau * (1 + float(np.max(np.abs(self._coef)))), 20, 36))
         found: dict[bytes, np.ndarray] = {}
         out = []
         for group in self.components():
@@ -471,14 +380,14 @@ class OpenString:
                 C = self._polynomial_matrix(rows, group)
                 key = C.tobytes() + repr(C.shape).encode()
             if key not in found:
-                found[key] = (spectral_eigenvalues(system, nodes) if spectral
+                found[key] = (spectral_eigenvalues(system, n_nodes) if spectral
                               else matrix_polynomial_roots(C))
             out.append(found[key])
         ev = np.concatenate(out)
         return ev[np.argsort(-ev.real, kind="stable")]
 
     @staticmethod
-    def _polynomial_matrix(rows: list[dict[int, np.ndarray]], group) -> np.ndarray:
+    def _polynomial_matrix(rows: list[dict[int, np.ndarray]], group: Sequence[int]) -> np.ndarray:
         """Coefficients (lowest power first) of the rows and columns ``group`` of the string's
         polynomial matrix (:meth:`row_polynomials`)."""
         local = {v: k for k, v in enumerate(group)}
@@ -535,54 +444,9 @@ def _monic(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return num / den[0], den / den[0]
 
 
-# -- the public functions ----------------------------------------------------------------------
-def leader_transfer(model: PlatoonModel | str, arrangement: Arrangement | str | int, h: float, a: float,
-                    vehicle: int = 0, *,
-                    method: DelayMethod | str = DEFAULT_PADE) -> "control.TransferFunction":
-    """One vehicle's leader-to-follower transfer function ``X_i(s) / X_target(s)``.
-
-    Input: the deviation of the position (equally: speed, acceleration) of the vehicle that
-    vehicle ``vehicle`` of the cell follows (its law's single term); output: its own. The same
-    law it has on the ring; for a unidirectional law only (``ovm``, ``none``, ``front``, and the
-    followers and one-way leaders of ``twoway``).
-
-    Parameters
-    ----------
-    model, arrangement, h, a
-        As for :class:`OpenString`.
-    vehicle : int
-        Index in the cell, rear (0) to front.
-    method : DelayMethod or str
-        Delay treatment: ``"pade:K"`` (``K >= 1``), ``"taylor"``, or ``"exact"`` for an
-        undelayed law (exact delays are not rational: see :func:`leader_response`).
-
-    Returns
-    -------
-    control.TransferFunction
-        SISO, denominator monic.
-
-    Raises
-    ------
-    ValueError
-        For a bad argument or a two-way leader.
-
-    Examples
-    --------
-    The OVM follower ``a V' / (s^2 + a s + a V')``; at ``h = 22``, ``V' = pi/3``:
-
-    >>> G = leader_transfer("ovm", "1", 22.0, 0.6)
-    >>> [round(float(c), 6) for c in G.den[0][0]], [round(float(c), 6) for c in G.num[0][0]]
-    ([1.0, 0.6, 0.628319], [0.628319])
-    """
-    arr = as_arrangement(arrangement)
-    string = OpenString(model, arr, h, a, cells=1)
-    i = check_index(vehicle, arr.size, "vehicle")
-    _same_law_as_ring(string, i)
-    return string.vehicle_transfer(i, method)
-
-
+# -- frequency responses of the public API ----------------------------------------------------
 def leader_response(model: PlatoonModel | str, arrangement: Arrangement | str | int, h: float, a: float,
-                    omega, vehicle: int = 0, *, method: DelayMethod | str = "exact") -> np.ndarray:
+                    omega: ArrayLike, vehicle: int = 0, *, method: DelayMethod | str = "exact") -> np.ndarray:
     """``G_i(i w)`` of :func:`leader_transfer`, with any delay treatment (default exact).
 
     Examples
@@ -612,7 +476,7 @@ def _same_law_as_ring(string: OpenString, vehicle: int) -> None:
     ring_law = string.model.laws(string.arrangement)[vehicle]
     vals = string.model.values
 
-    def effective(law: VehicleLaw):
+    def effective(law: VehicleLaw) -> list[tuple[int, float]]:
         return sorted((t.offset, float(t.delay.subs(vals))) for t in law.terms
                       if float(t.weight.subs(vals)) != 0)
 
@@ -623,39 +487,8 @@ def _same_law_as_ring(string: OpenString, vehicle: int) -> None:
         raise RuntimeError(f"internal: vehicle {vehicle} has another law in the open string")
 
 
-def head_to_tail_transfer(model: PlatoonModel | str, arrangement: Arrangement | str | int, h: float, a: float,
-                          cells: int = 1, *, output: int = 0,
-                          method: DelayMethod | str = DEFAULT_PADE) -> "control.TransferFunction":
-    """Head-to-tail transfer function ``X_out(s) / X_in(s)`` of an open string of ``cells`` cells.
-
-    Input: the deviation of the position (equally: speed, acceleration) of the vehicle the
-    string's front vehicle follows; output: string vehicle ``output`` (default 0, the rearmost).
-    Well defined for two-way coupling (module docstring).
-
-    Parameters
-    ----------
-    model, arrangement, h, a, cells
-        As for :class:`OpenString`.
-    output : int
-        String index of the output vehicle, rear (0) to front (``K n - 1``).
-    method : DelayMethod or str
-        ``"pade:K"``, ``"taylor"``, or ``"exact"`` without delays.
-
-    Examples
-    --------
-    A unidirectional string is the product of its vehicles' transfers:
-
-    >>> import numpy as np
-    >>> G3 = head_to_tail_transfer("ovm", "1", 22.0, 0.6, cells=3)
-    >>> G1 = leader_transfer("ovm", "1", 22.0, 0.6)
-    >>> bool(np.isclose(G3(0.7j), G1(0.7j) ** 3, rtol=1e-12))
-    True
-    """
-    return OpenString(model, arrangement, h, a, cells).transfer(output, method)
-
-
 def head_to_tail_response(model: PlatoonModel | str, arrangement: Arrangement | str | int, h: float, a: float,
-                          omega, cells: int = 1, *, output: int = 0,
+                          omega: ArrayLike, cells: int = 1, *, output: int = 0,
                           method: DelayMethod | str = "exact") -> np.ndarray:
     """``G(i w)`` of :func:`head_to_tail_transfer` with any delay treatment (default exact).
 
@@ -666,178 +499,3 @@ def head_to_tail_response(model: PlatoonModel | str, arrangement: Arrangement | 
     [1.0, 0.618255]
     """
     return OpenString(model, arrangement, h, a, cells).response(omega, output, method)
-
-
-# -- the peak-gain test ------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class PeakGain:
-    """Result of :func:`peak_gain`: ``sup_w |G(i w)|`` of a head-to-tail transfer.
-
-    Attributes
-    ----------
-    peak : float
-        ``sup_{w >= 0} |G(i w)|`` (at least ``|G(0)| = 1``).
-    frequency : float
-        Where it is attained, rad/s; ``0.0`` when the supremum is ``|G(0)|`` (the gain only
-        decreases away from ``w = 0``).
-    string_stable : bool
-        ``peak <= 1`` (within ``rtol``), no low-frequency growth (``curvature <= 0``, or
-        ``== 0`` and ``quartic <= 0``) and an asymptotically stable string.
-    method : str
-        Delay treatment of ``G`` (``"exact"``, ``"pade:K"``, ``"taylor"``).
-    static_gain : float
-        ``|G(0)|``.
-    curvature, quartic : float
-        ``c_2``, ``c_4`` of ``|G(i w)|^2 / |G(0)|^2 = 1 + c_2 w^2 + c_4 w^4 + ...``, s^2, s^4.
-    growth_rate : float
-        Largest real part of the string's characteristic roots (input held still), 1/s.
-    internally_stable : bool
-        ``growth_rate < 0``: otherwise the L2 gain is infinite whatever ``peak`` says.
-    omega, gain : ndarray
-        The sampled frequencies (rad/s, increasing) and ``|G(i w)|`` there (for plots).
-    label : str
-        Model, cell, ``K``, ``h`` and ``a``.
-    cells, output, input_gaps : int
-        The string (:class:`OpenString`).
-    """
-
-    peak: float
-    frequency: float
-    string_stable: bool
-    method: str
-    static_gain: float
-    curvature: float
-    quartic: float
-    growth_rate: float
-    internally_stable: bool
-    omega: np.ndarray = field(repr=False)
-    gain: np.ndarray = field(repr=False)
-    label: str
-    cells: int
-    output: int
-    input_gaps: int
-
-
-def peak_gain(model: PlatoonModel | str, arrangement: Arrangement | str | int, h: float, a: float,
-              cells: int = 1, *, output: int = 0, method: DelayMethod | str = "exact",
-              points_per_decade: int = 100, rtol: float = 1e-9) -> PeakGain:
-    """The peak-gain (head-to-tail, L2) string-stability test ``sup_w |G(i w)| <= 1``.
-
-    ``G`` is :func:`head_to_tail_response`. The search (module docstring): the low-frequency
-    expansion of ``|G|^2``, a logarithmic grid from ``1e-5`` to ``1e3`` times the laws' natural
-    frequency seeded with the string's pole frequencies, then Brent's bounded method around
-    each local maximum of the grid.
-
-    Parameters
-    ----------
-    model, arrangement, h, a, cells, output
-        As for :func:`head_to_tail_transfer`.
-    method : DelayMethod or str
-        Delay treatment, default exact.
-    points_per_decade : int
-        Grid density (``>= 1``).
-    rtol : float
-        Tolerance of ``peak <= 1`` and of ``curvature == 0`` (relative), ``>= 0``.
-
-    Returns
-    -------
-    PeakGain
-
-    Examples
-    --------
-    The OVM is string stable exactly when ``a >= 2 V'(h)`` (``2 V'(22) = 2.094``):
-
-    >>> peak_gain("ovm", "1", 22.0, 2.2).string_stable
-    True
-
-    Below it the peak is ``V' / sqrt(a V' - a^2/4)`` at ``w^2 = a V' - a^2/2``:
-
-    >>> r = peak_gain("ovm", "1", 22.0, 0.6)
-    >>> r.string_stable, round(r.peak, 6), round(r.frequency, 6)
-    (False, 1.427279, 0.669566)
-    """
-    if isinstance(points_per_decade, bool) or not isinstance(points_per_decade, (int, np.integer)) \
-            or points_per_decade < 1:
-        raise ValueError(f"points_per_decade must be an integer >= 1, got {points_per_decade!r}")
-    if not (np.isfinite(rtol) and rtol >= 0):
-        raise ValueError(f"rtol must be a finite number >= 0, got {rtol!r}")
-    string = OpenString(model, arrangement, h, a, cells)
-    out = check_index(output, string.size, "output vehicle")
-    method = DelayMethod.parse(method)
-    g0, c2, c4 = string.gain_expansion(out, method)
-    poles = string.poles(method)
-    growth = float(poles[0].real) if poles.size else -np.inf
-
-    def gain(w):
-        return np.abs(string.response(w, out, method))
-
-    scale = string.frequency_scale()
-    grid = np.logspace(np.log10(scale) - 5, np.log10(scale) + 3, 8 * points_per_decade + 1)
-    seeds = [abs(float(p.imag)) for p in poles[:40]]
-    if c2 > 0 and c4 < 0:
-        seeds.append(math.sqrt(-c2 / (2 * c4)))  # where 1 + c2 w^2 + c4 w^4 peaks
-    seeds = [w for w in seeds if grid[0] < w < grid[-1]]
-    omega = np.unique(np.concatenate([grid, seeds]))
-    g = gain(omega)
-    best_w, best_g = 0.0, g0
-    interior = np.flatnonzero((g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:])) + 1
-    candidates = sorted(interior.tolist() + [0, len(g) - 1], key=lambda k: -g[k])[:8]
-    extra_w, extra_g = [], []
-    for k in candidates:
-        # bracket of the grid maximum; below the grid, go two decades further down
-        lo = np.log(omega[k - 1]) if k > 0 else np.log(omega[0]) - 2 * np.log(10)
-        hi = np.log(omega[min(k + 1, len(omega) - 1)])
-        res = minimize_scalar(lambda t: -float(gain(np.exp(t))), bounds=(lo, hi), method="bounded",
-                              options={"xatol": 1e-10})
-        if -res.fun > g[k]:
-            w, val = float(np.exp(res.x)), -float(res.fun)
-        else:
-            w, val = float(omega[k]), float(g[k])
-        extra_w.append(w)
-        extra_g.append(val)
-        if val > best_g:
-            best_w, best_g = w, val
-    if best_g <= g0 * (1 + 8 * np.finfo(float).eps):  # rounding above |G(0)| is not a peak
-        best_w, best_g = 0.0, g0
-    # c2 and c4 are compared with the laws' own time scale
-    tol2, tol4 = rtol / scale**2, rtol / scale**4
-    low_growth = c2 > tol2 or (abs(c2) <= tol2 and c4 > tol4)
-    internally = growth < 0
-    stable = bool(internally and best_g <= 1 + rtol and not low_growth)
-    order = np.argsort(np.concatenate([omega, extra_w]))
-    return PeakGain(
-        peak=float(best_g), frequency=best_w, string_stable=stable, method=method.label,
-        static_gain=g0, curvature=c2, quartic=c4, growth_rate=growth, internally_stable=internally,
-        omega=np.concatenate([omega, extra_w])[order], gain=np.concatenate([g, extra_g])[order],
-        label=string.label, cells=string.cells, output=out, input_gaps=string.input_gaps)
-
-
-def plot_peak_gain(result: PeakGain, ax=None, title: str | None = None):
-    """Bode magnitude ``20 log10 |G(i w)|`` of a :class:`PeakGain`, with the 0 dB line and the peak.
-
-    Returns the matplotlib ``Axes``.
-
-    Examples
-    --------
-    >>> import matplotlib
-    >>> matplotlib.use("Agg")
-    >>> ax = plot_peak_gain(peak_gain("ovm", "1", 22.0, 0.6))
-    >>> ax.get_xscale(), ax.get_ylabel()
-    ('log', '|G(iω)|, dB')
-    """
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(6, 3.5))
-    ax.semilogx(result.omega, 20 * np.log10(np.maximum(result.gain, 1e-300)), lw=1.5,
-                label=f"head-to-tail, {result.method}")
-    ax.axhline(0.0, color="0.4", lw=0.8, ls="--")
-    if result.frequency > 0:
-        ax.plot([result.frequency], [20 * np.log10(result.peak)], "o", color="C3",
-                label=f"peak {result.peak:.4g} at {result.frequency:.3g} rad/s")
-    ax.set_xlabel("ω, rad/s")
-    ax.set_ylabel("|G(iω)|, dB")
-    verdict = "string stable" if result.string_stable else "string unstable"
-    ax.set_title(title if title is not None else f"{result.label}: {verdict}", fontsize=9)
-    ax.legend(fontsize=8)
-    return ax
