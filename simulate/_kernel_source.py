@@ -27,7 +27,7 @@ f = None
 prange = range
 
 
-def split_lag(lag, dt):
+def split_lag(lag: float, dt: float) -> tuple[int, float]:
     """Split a lag (s) into whole steps ``n`` and a fraction ``frac`` in ``[0, 1)``.
 
     Examples

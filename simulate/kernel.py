@@ -21,8 +21,9 @@ import math
 import os
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
+from typing import Any
 
 from . import _kernel_source
 from ._kernel_source import LAG_SNAP, split_lag
@@ -77,6 +78,7 @@ def _law_source(scalar: Callable) -> str | None:
 
 def _load_module(path: Path, name: str):
     spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None  # a .py file always has a source loader
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
@@ -119,7 +121,7 @@ def _in_memory(scalar: Callable, jit: bool) -> tuple[Callable, Callable]:
     if jit:
         import numba
 
-        opts = dict(cache=False, nogil=True, error_model="numpy")
+        opts: dict[str, Any] = dict(cache=False, nogil=True, error_model="numpy")
         ns["f"] = numba.njit(**opts)(scalar)
         for fn in ("lagged", "run_one", "batch_serial"):
             ns[fn] = numba.njit(**opts)(ns[fn])

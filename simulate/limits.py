@@ -24,13 +24,13 @@ Examples
 Traceback (most recent call last):
 ...
 ValueError: the run is 4.8e+11 vehicle-steps (120 vehicles x 4e+09 steps), about 4.44 h at 3e+07 per second, above the limit of 1e+10: use a larger --dt, a shorter --T or fewer --vehicles, or --force to run it anyway
-"""
+"""  # noqa: E501 (a doctest's one-line error message)
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 from .config import RingConfig
 

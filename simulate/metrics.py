@@ -7,10 +7,15 @@ independent check.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from .result import SimulationResult
 
 __all__ = ["Summary", "summary_table", "ring_headways", "headway_spread", "settling_time",
            "speed_envelope"]
@@ -66,7 +71,7 @@ class Summary:
         return out
 
 
-def ring_headways(x, L: float) -> np.ndarray:
+def ring_headways(x: npt.ArrayLike, L: float) -> np.ndarray:
     """Headways ``x_{i+1} - x_i`` (last vehicle: ``x_0 + L - x_{M-1}``) along the last axis.
 
     Examples
@@ -78,13 +83,14 @@ def ring_headways(x, L: float) -> np.ndarray:
     return np.concatenate([np.diff(x, axis=-1), x[..., :1] + L - x[..., -1:]], axis=-1)
 
 
-def headway_spread(headway, eq_headway) -> np.ndarray:
+def headway_spread(headway: npt.ArrayLike, eq_headway: npt.ArrayLike) -> np.ndarray:
     """Max minus min over vehicles (last axis) of ``headway - eq_headway``, m."""
     dev = np.asarray(headway, float) - np.asarray(eq_headway, float)
-    return dev.max(axis=-1) - dev.min(axis=-1)
+    spread: np.ndarray = dev.max(axis=-1) - dev.min(axis=-1)
+    return spread
 
 
-def settling_time(t, spread, tol: float) -> float | None:
+def settling_time(t: npt.ArrayLike, spread: npt.ArrayLike, tol: float) -> float | None:
     """First time from which ``spread < tol`` holds to the end; ``None`` if it fails at the end.
 
     Examples
@@ -102,13 +108,13 @@ def settling_time(t, spread, tol: float) -> float | None:
     return float(t[0] if bad.size == 0 else t[bad[-1] + 1])
 
 
-def speed_envelope(v) -> tuple[np.ndarray, np.ndarray]:
+def speed_envelope(v: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Minimum and maximum speed over vehicles (last axis) at each stored time."""
     v = np.asarray(v, float)
     return v.min(axis=-1), v.max(axis=-1)
 
 
-def summary_table(results) -> dict[str, np.ndarray]:
+def summary_table(results: Iterable[Summary | SimulationResult]) -> dict[str, np.ndarray]:
     """The metrics of many runs as one array per metric (``settling_time``: ``nan`` if unsettled;
     ``nonfinite_time``: ``nan`` if finite).
 

@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import itertools
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Callable, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import numpy as np
 import sympy as sp
@@ -34,6 +35,12 @@ from .config import Perturbation, RingConfig  # noqa: F401 (Perturbation: in a d
 from .kernel import make_kernel, sp_key, split_lag
 from .metrics import Summary, ring_headways
 from .result import SimulationResult
+
+if TYPE_CHECKING:
+    from stability.arrangement import Arrangement
+    from stability.base import CarFollowingModel
+    from stability.equilibrium import Equilibrium
+    from stability.platoon import PlatoonModel
 
 __all__ = ["simulate", "simulate_ensemble", "grid", "initial_state", "CHUNK_STEPS"]
 
@@ -62,20 +69,20 @@ class _Plan:
     noise_rng: np.random.Generator | None
 
 
-_BASES: dict[str, object] = {}
+_BASES: dict[str, CarFollowingModel] = {}
 
 
-def _canonical(model):
+def _canonical(model: PlatoonModel) -> PlatoonModel:
     """The model with the first-seen instance of an equal base law: the base caches its
     symbolic equilibrium solution per instance (about 0.7 s each), so equal laws share one."""
     base = _BASES.setdefault(sp_key(model.base), model.base)
     return model if base is model.base else replace(model, base=base)
 
 
-_CELLS: dict[tuple[int, object], tuple[object, list]] = {}
+_CELLS: dict[tuple[int, object], tuple[object, list[list[tuple[int, float, float, bool]]]]] = {}
 
 
-def _cell_terms(model, arrangement) -> list[list[tuple[int, float, float, bool]]]:
+def _cell_terms(model: PlatoonModel, arrangement: Arrangement) -> list[list[tuple[int, float, float, bool]]]:
     """Numeric ``(offset, weight, delay, is_link)`` of every term of every cell vehicle."""
     hit = _CELLS.get((id(model), arrangement))
     if hit is not None and hit[0] is model:
@@ -89,7 +96,7 @@ def _cell_terms(model, arrangement) -> list[list[tuple[int, float, float, bool]]
     return out
 
 
-def initial_state(config: RingConfig, seed: int | None = None):
+def initial_state(config: RingConfig, seed: int | None = None) -> tuple[Equilibrium, np.ndarray, np.ndarray]:
     """The steady state and the perturbed initial positions and speeds of a run.
 
     Parameters
@@ -120,7 +127,7 @@ def initial_state(config: RingConfig, seed: int | None = None):
     Traceback (most recent call last):
     ...
     ValueError: overlapping vehicles in the initial state: the position perturbation (up to 9 m) leaves vehicle 91 4.842 m behind the one ahead, less than the vehicle length 5 m ...
-    """
+    """  # noqa: E501 (a doctest's one-line error message)
     seed = config.seed if seed is None else seed
     if seed is None:
         raise ValueError("initial_state needs a seed (config.seed is None)")
@@ -147,14 +154,14 @@ def _plan(config: RingConfig) -> _Plan:
     model, M, dt = config.model, config.vehicles, config.dt
     seed = config.seed
     if seed is None:
-        seed = int(np.random.SeedSequence().entropy % (2**63))
+        seed = int(cast(int, np.random.SeedSequence().entropy) % (2**63))
     eq, x0, v0 = initial_state(config, seed)
     eq_h = np.tile(eq.headways, config.cells)
 
     tau_r = float(model.reaction_delay)
     headway_target = model.delay_target == "headway"
     cell = _cell_terms(model, config.arrangement)
-    rows: dict[str, list] = {k: [] for k in ("other", "wrap", "gaps", "w", "ol", "sl",
+    rows: dict[str, list[Any]] = {k: [] for k in ("other", "wrap", "gaps", "w", "ol", "sl",
                                               "link", "tau", "self")}
     lags: list[tuple[int, float]] = [(0, 0.0)]
 
@@ -188,7 +195,7 @@ def _plan(config: RingConfig) -> _Plan:
             max_lag = max(max_lag, tau_r + tau + (noise_max if is_link else 0.0))
         start.append(len(rows["other"]))
     kinds = {"other": np.uint64, "ol": np.uint64, "sl": np.uint64, "link": np.int64, "self": np.bool_}
-    terms = {k: np.asarray(vv, dtype=kinds.get(k, np.float64)) for k, vv in rows.items()}
+    terms: dict[str, np.ndarray] = {k: np.asarray(vv, dtype=kinds.get(k, np.float64)) for k, vv in rows.items()}
     terms["start"] = np.asarray(start, dtype=np.uint64)
     nl, fl = split_lag(max_lag, dt)
     lag_steps = nl + (1 if fl > 0 else 0)
@@ -216,6 +223,7 @@ class _NoiseStream:
         out = np.zeros((n, max(width, 1)))
         if self.rng is None:
             return out
+        assert self.noise is not None  # a run draws delay noise only when it has some (_plan)
         if self.hold_steps is None:  # one draw per run
             if self.current is None:
                 self.current = self.noise.sample(self.rng, self.links)
@@ -226,14 +234,14 @@ class _NoiseStream:
         first = d[0] if self.current_index != d[0] else d[0] + 1
         count = d[-1] - first + 1
         fresh = self.noise.sample(self.rng, (max(count, 0), self.links))
-        table = fresh if self.current_index != d[0] else np.vstack([self.current[None], fresh])
+        table = fresh if self.current_index != d[0] else np.vstack([cast(np.ndarray, self.current)[None], fresh])
         out[:, : self.links] = table[d - d[0]]
         self.current = table[-1]
         self.current_index = d[-1]
         return out
 
 
-def _pad(arrays: list[np.ndarray], fill) -> np.ndarray:
+def _pad(arrays: list[np.ndarray], fill: float) -> np.ndarray:
     width = max(1, max(len(a) for a in arrays))
     out = np.full((len(arrays), width), fill, dtype=arrays[0].dtype)
     for b, a in enumerate(arrays):
@@ -241,7 +249,8 @@ def _pad(arrays: list[np.ndarray], fill) -> np.ndarray:
     return out
 
 
-def _run_group(plans: list[_Plan], backend: Backend, progress: Callable[[float], None] | None):
+def _run_group(plans: list[_Plan], backend: Backend,
+               progress: Callable[[float], None] | None) -> list[SimulationResult]:
     cfg0 = plans[0].config
     B, M, N, dt, S = len(plans), cfg0.vehicles, cfg0.steps, cfg0.dt, cfg0.save_every
     parallel, serial = make_kernel(cfg0.model.base, jit=(backend == "numba"))
@@ -259,7 +268,7 @@ def _run_group(plans: list[_Plan], backend: Backend, progress: Callable[[float],
     out_x[:, 0] = hx[:, 0]
     out_v[:, 0] = hv[:, 0]
 
-    def col(name, dtype=np.float64):
+    def col(name: str, dtype: type = np.float64) -> np.ndarray:
         return np.array([getattr(p.config, name) for p in plans], dtype=dtype)
 
     T = [p.terms for p in plans]
@@ -370,7 +379,7 @@ def simulate_ensemble(
     if backend not in ("numba", "python"):
         raise ValueError(f"unknown backend {backend!r}: expected 'numba' or 'python'")
     plans = [_plan(c) for c in configs]
-    groups: dict[tuple, list[int]] = {}
+    groups: dict[tuple[Any, ...], list[int]] = {}
     for idx, c in enumerate(configs):
         key = (sp_key(c.model.base), c.vehicles, c.steps, float(c.dt), c.save_every)
         groups.setdefault(key, []).append(idx)
@@ -407,7 +416,7 @@ def simulate(
     return simulate_ensemble([config or RingConfig()], backend=backend, progress=progress)[0]
 
 
-def grid(base: RingConfig, **values: Sequence) -> list[RingConfig]:
+def grid(base: RingConfig, **values: Sequence[Any]) -> list[RingConfig]:
     """Every combination of the given field values (a parameter sweep), as configurations.
 
     Parameters

@@ -12,11 +12,15 @@ front to back: a CAV platoon is followed (behind it) by the HDVs listed after it
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from stability import Arrangement, PlatoonModel, parse_arrangement
 
 from .config import DelayNoise, RingConfig
+
+if TYPE_CHECKING:
+    from stability.base import CarFollowingModel
+    from stability.platoon import Connection
 
 __all__ = ["segregated", "evenly_mixed", "Scenario", "paper_scenarios", "scenario"]
 
@@ -107,7 +111,7 @@ class Scenario:
         return RingConfig(**kw)
 
 
-def paper_scenarios(base=None) -> dict[str, Scenario]:
+def paper_scenarios(base: CarFollowingModel | None = None) -> dict[str, Scenario]:
     """Every ring-road scenario of the paper's Section 4, by name.
 
     Parameters
@@ -124,7 +128,7 @@ def paper_scenarios(base=None) -> dict[str, Scenario]:
 
     base = ovm() if base is None else base
 
-    def model(conn: str, **kw) -> PlatoonModel:
+    def model(conn: Connection, **kw: Any) -> PlatoonModel:
         return PlatoonModel(conn, base=base, **kw)
 
     out: list[Scenario] = []

@@ -50,7 +50,7 @@ class Arrangement:
             raise ValueError("an arrangement needs at least one platoon")
 
     @classmethod
-    def uniform(cls, N: int) -> "Arrangement":
+    def uniform(cls, N: int) -> Arrangement:
         """A cell of one CAV platoon of size ``N`` (identical platoons around the ring)."""
         if isinstance(N, bool) or not isinstance(N, int) or N < 1:
             raise ValueError(f"platoon size N must be an integer >= 1, got {N!r}")

@@ -9,11 +9,13 @@ expression.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from functools import cached_property, lru_cache
-from typing import Callable, Mapping
+from typing import Any, cast
 
 import numpy as np
+import numpy.typing as npt
 import sympy as sp
 
 from .ovf import CosineOVF, OptimalVelocity
@@ -78,7 +80,7 @@ class CarFollowingModel:
         if self.headway_range is not None and not self.headway_range[1] > self.headway_range[0]:
             raise ValueError(f"headway_range needs min < max, got {self.headway_range}")
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[type[CarFollowingModel], tuple[Any, ...]]:
         # rebuilt from the fields: the compiled caches (lambdified functions) do not pickle
         return (type(self), tuple(getattr(self, f.name) for f in fields(self)))
 
@@ -86,7 +88,7 @@ class CarFollowingModel:
     def default_headway_range(self) -> tuple[float, float]:
         """Headways (m) a stability map scans by default (see ``headway_range``)."""
         if self.headway_range is not None:
-            return tuple(map(float, self.headway_range))
+            return cast("tuple[float, float]", tuple(map(float, self.headway_range)))
         lo, hi = self.ovf.sensitive_range if self.ovf is not None else (-np.inf, np.inf)
         return (float(lo), float(hi)) if np.isfinite(lo) and np.isfinite(hi) else (5.0, 50.0)
 
@@ -96,17 +98,19 @@ class CarFollowingModel:
         return self.acceleration.subs(dict(self.parameters))
 
     @cached_property
-    def numeric(self) -> Callable:
+    def numeric(self) -> Callable[..., Any]:
         """``f(h, dv, v, a)`` as a NumPy function."""
-        return sp.lambdify((h, dv, v, a), self.law, "numpy")
+        fn: Callable[..., Any] = sp.lambdify((h, dv, v, a), self.law, "numpy")
+        return fn
 
     @cached_property
-    def scalar(self) -> Callable:
+    def scalar(self) -> Callable[..., Any]:
         """``f(h, dv, v, a)`` as a plain-float function (``math`` module; numba-compilable)."""
-        return sp.lambdify((h, dv, v, a), self.law, "math")
+        fn: Callable[..., Any] = sp.lambdify((h, dv, v, a), self.law, "math")
+        return fn
 
     @cached_property
-    def _reduced(self) -> tuple[sp.Expr, tuple[sp.Symbol, ...], Callable]:
+    def _reduced(self) -> tuple[sp.Expr, tuple[sp.Symbol, ...], Callable[[Any], tuple[Any, ...]]]:
         """The law in the fewest symbols: with a template, ``V(h)`` and ``V'(h)`` are stand-in
         symbols filled numerically from the OVF (much cheaper to differentiate and compile)."""
         if self.template is None or self.ovf is None:
@@ -117,17 +121,18 @@ class CarFollowingModel:
         return expr, (Vs, dVs), lambda hw: (ovf(hw), ovf.derivative(hw))
 
     @cached_property
-    def _equilibrium(self) -> Callable:
+    def _equilibrium(self) -> Callable[..., Any]:
         """``v(h, a, *extra)`` solving ``f(h, 0, v) = 0``: symbolic when the law is linear in
         ``v`` there, else a bracketed numeric root per headway (:func:`_speed_root`)."""
         expr, extra, _ = self._reduced
         f0 = expr.subs(dv, 0)
         if f0.is_polynomial(v) and sp.degree(f0, v) == 1:
-            return sp.lambdify((h, a, *extra), sp.solve(sp.Eq(f0, 0), v)[0], "numpy")
+            fn: Callable[..., Any] = sp.lambdify((h, a, *extra), sp.solve(sp.Eq(f0, 0), v)[0], "numpy")
+            return fn
         g = sp.lambdify((h, v, a, *extra), f0, "math")
         return np.vectorize(lambda x, s, *e: _speed_root(lambda u: g(x, u, s, *e)), otypes=[float])
 
-    def equilibrium_speed(self, headway, sensitivity: float = 1.0):
+    def equilibrium_speed(self, headway: npt.ArrayLike, sensitivity: npt.ArrayLike = 1.0) -> npt.NDArray[np.float64]:
         """Speed ``v`` with ``f(h, 0, v) = 0``, m/s (``nan`` where there is none)."""
         hw = np.asarray(headway, dtype=float)
         out = self._equilibrium(hw, sensitivity, *self._reduced[2](hw))
@@ -145,10 +150,12 @@ class CarFollowingModel:
         return tuple(out)
 
     @cached_property
-    def _partials_numeric(self) -> Callable:
-        return sp.lambdify((h, dv, v, a, *self._reduced[1]), list(self._partials), "numpy")
+    def _partials_numeric(self) -> Callable[..., Any]:
+        fn: Callable[..., Any] = sp.lambdify((h, dv, v, a, *self._reduced[1]), list(self._partials), "numpy")
+        return fn
 
-    def partials(self, headway, sensitivity, speed=None, rel_speed=0.0):
+    def partials(self, headway: npt.ArrayLike, sensitivity: npt.ArrayLike, speed: npt.ArrayLike | None = None,
+                 rel_speed: npt.ArrayLike = 0.0) -> tuple[npt.NDArray[np.float64], ...]:
         """``(f_h, f_dv, f_v)`` at headway ``h``, relative speed 0 and the equilibrium speed.
 
         Parameters
@@ -204,7 +211,7 @@ class CarFollowingModel:
         """Whether every partial derivative at the steady state is affine in ``a``."""
         return self.sensitivity_form == (1, 1)
 
-    def slope(self, headway):
+    def slope(self, headway: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """``V'(h)`` of the model's OVF, 1/s (``nan`` for a model without one)."""
         if self.ovf is None:
             return np.full(np.shape(headway), np.nan)
@@ -226,7 +233,8 @@ def _speed_root(g: Callable[[float], float]) -> float:
                 return np.nan
     except (ValueError, ZeroDivisionError, OverflowError):
         return np.nan
-    return brentq(g, 0.0, hi, xtol=1e-14, rtol=4 * np.finfo(float).eps)
+    root: float = brentq(g, 0.0, hi, xtol=1e-14, rtol=4 * np.finfo(float).eps)
+    return root
 
 
 @lru_cache(maxsize=64)

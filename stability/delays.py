@@ -13,8 +13,10 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import sympy as sp
 
 __all__ = ["DelayMethod", "MAX_PADE_ORDER"]
@@ -61,7 +63,7 @@ class DelayMethod:
                              f"(higher orders lose all accuracy in double precision)")
 
     @classmethod
-    def parse(cls, spec: "str | DelayMethod") -> "DelayMethod":
+    def parse(cls, spec: str | DelayMethod) -> DelayMethod:
         """Read ``exact``, ``taylor`` or ``pade:K``."""
         if isinstance(spec, DelayMethod):
             return spec
@@ -84,7 +86,7 @@ class DelayMethod:
         """The delay factor is ``exp(-lambda tau)`` itself (no rational approximation)."""
         return self.kind == "exact"
 
-    def factor(self, lam, tau: float):
+    def factor(self, lam: npt.ArrayLike, tau: float) -> npt.NDArray[Any]:
         """The factor standing for ``exp(-lam tau)`` (NumPy broadcasting over ``lam``)."""
         lam = np.asarray(lam)
         if tau == 0:
@@ -96,7 +98,7 @@ class DelayMethod:
         num, den = _pade(float(tau), self.order)
         return np.polyval(num, lam) / np.polyval(den, lam)
 
-    def derivative(self, lam, tau: float):
+    def derivative(self, lam: npt.ArrayLike, tau: float) -> npt.NDArray[Any]:
         """``d factor / d lam``."""
         lam = np.asarray(lam)
         if tau == 0:
@@ -107,7 +109,8 @@ class DelayMethod:
             return np.full_like(lam, -tau, dtype=complex)
         num, den = _pade(float(tau), self.order)
         n, d = np.polyval(num, lam), np.polyval(den, lam)
-        return (np.polyval(np.polyder(num), lam) * d - n * np.polyval(np.polyder(den), lam)) / d**2
+        out: npt.NDArray[Any] = (np.polyval(np.polyder(num), lam) * d - n * np.polyval(np.polyder(den), lam)) / d**2
+        return out
 
     def polynomials(self, tau: float) -> tuple[np.ndarray, np.ndarray]:
         """Numerator and denominator (highest power first) of a rational treatment."""

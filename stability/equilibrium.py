@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from scipy.optimize import root
 
 from .arrangement import Arrangement
@@ -46,7 +47,8 @@ class Equilibrium:
         return np.concatenate(([0.0], np.cumsum(gaps)[:-1]))
 
 
-def term_headways(model: PlatoonModel, laws: tuple[VehicleLaw, ...], headways, speed: float):
+def term_headways(model: PlatoonModel, laws: tuple[VehicleLaw, ...], headways: npt.ArrayLike,
+                  speed: float) -> list[npt.NDArray[np.float64]]:
     """Effective headway ``H_k`` of every term of every law at a steady state.
 
     Returns a list (one per vehicle) of arrays (one value per term).
@@ -88,7 +90,7 @@ def equilibrium(
     f = model.base.numeric
     weights = [np.array([float(t.weight.subs(model.values)) for t in law.terms]) for law in laws]
 
-    def residual(z):
+    def residual(z: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         gaps, speed = z[:n], z[n]
         hs = term_headways(model, laws, gaps, speed)
         acc = [np.dot(w, f(hk, 0.0, speed, sensitivity)) for w, hk in zip(weights, hs)]

@@ -37,15 +37,16 @@ import keyword
 import math
 import re
 import warnings
-from typing import Callable, Iterable, NamedTuple
+from collections.abc import Callable, Iterable
+from typing import Any, NamedTuple
 
 import sympy as sp
 
 from .base import V_function
 from .symbols import a, dv, h, v
 
-__all__ = ["parse_expression", "parameter_symbols", "AllowedFunction", "FUNCTIONS", "NAMES", "RESERVED", "MAX_LENGTH", "MAX_NODES",
-           "MAX_DEPTH", "MAX_EXPONENT", "MAX_INT_DIGITS"]
+__all__ = ["parse_expression", "parameter_symbols", "AllowedFunction", "FUNCTIONS", "NAMES", "RESERVED",
+           "MAX_LENGTH", "MAX_NODES", "MAX_DEPTH", "MAX_EXPONENT", "MAX_INT_DIGITS"]
 
 #: Longest accepted text, characters.
 MAX_LENGTH = 2000
@@ -82,17 +83,20 @@ def _heaviside(x: float) -> float:
     return 0.0 if x < 0 else 1.0 if x > 0 else 0.5  # SymPy's Heaviside(0) = 1/2
 
 
-_UNARY = {"exp": (sp.exp, math.exp), "log": (sp.log, math.log), "sqrt": (sp.sqrt, math.sqrt),
-          "sin": (sp.sin, math.sin), "cos": (sp.cos, math.cos), "tan": (sp.tan, math.tan),
-          "atan": (sp.atan, math.atan), "sinh": (sp.sinh, math.sinh), "cosh": (sp.cosh, math.cosh),
-          "tanh": (sp.tanh, math.tanh), "Abs": (sp.Abs, abs), "abs": (sp.Abs, abs),
-          "sign": (sp.sign, _sign), "Heaviside": (sp.Heaviside, _heaviside)}
+_UNARY: dict[str, tuple[Any, Callable[..., float]]] = {
+    "exp": (sp.exp, math.exp), "log": (sp.log, math.log), "sqrt": (sp.sqrt, math.sqrt),
+    "sin": (sp.sin, math.sin), "cos": (sp.cos, math.cos), "tan": (sp.tan, math.tan),
+    "atan": (sp.atan, math.atan), "sinh": (sp.sinh, math.sinh), "cosh": (sp.cosh, math.cosh),
+    "tanh": (sp.tanh, math.tanh), "Abs": (sp.Abs, abs), "abs": (sp.Abs, abs),
+    "sign": (sp.sign, _sign), "Heaviside": (sp.Heaviside, _heaviside)}
+
+_VARIADIC: tuple[tuple[str, Any, Callable[..., float]], ...] = (
+    ("Min", sp.Min, min), ("min", sp.Min, min), ("Max", sp.Max, max), ("max", sp.Max, max))
 
 #: The functions a law may call, each mapped explicitly to its SymPy function.
 FUNCTIONS: dict[str, AllowedFunction] = {
     **{name: AllowedFunction(s, f, 1, 1) for name, (s, f) in _UNARY.items()},
-    **{name: AllowedFunction(s, f, 2, None) for name, s, f in (("Min", sp.Min, min), ("min", sp.Min, min),
-                                                         ("Max", sp.Max, max), ("max", sp.Max, max))},
+    **{name: AllowedFunction(s, f, 2, None) for name, s, f in _VARIADIC},
 }
 
 #: Names a parameter may not take: they already mean something in a law.
@@ -269,10 +273,11 @@ class _Builder:
         # only genuine nesting counts against MAX_DEPTH (and the recursion stays shallow)
         whole = node
         items: list[tuple[type, ast.expr]] = []
-        while isinstance(node, ast.BinOp) and isinstance(node.op, ops):
-            items.append((type(node.op), node.right))
-            node = node.left
-        items.append((ops[0], node))
+        cur: ast.expr = node
+        while isinstance(cur, ast.BinOp) and isinstance(cur.op, ops):
+            items.append((type(cur.op), cur.right))
+            cur = cur.left
+        items.append((ops[0], cur))
         items.reverse()
         # folded left to right with SymPy's operators, exactly as Python would evaluate the
         # text (so the result equals a hand-built expression); the float value of the numeric

@@ -36,8 +36,8 @@ import os
 import stat
 import tempfile
 import threading
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Iterator, Sequence
 
 __all__ = ["check_output_path", "atomic_output", "atomic_outputs", "atomic_write"]
 

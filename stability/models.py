@@ -27,10 +27,12 @@ import math
 import numbers
 import runpy
 import tomllib
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import sympy as sp
 
 from .base import CarFollowingModel, V_function, ovm
@@ -113,7 +115,7 @@ def idm(v0: float = 33.3, T: float = 1.6, s0: float = 2.0, b: float = 1.67, delt
 BASE_MODELS: dict[str, Callable[..., CarFollowingModel]] = {"ovm": ovm, "fvdm": fvdm, "idm": idm}
 
 
-def base_model(name: str, **params: float) -> CarFollowingModel:
+def base_model(name: str, **params: float | OptimalVelocity) -> CarFollowingModel:
     """A catalogue model by name (``"ovm"``, ``"fvdm"``, ``"idm"``) with keyword parameters.
 
     Examples
@@ -170,7 +172,7 @@ def _ovf(spec: str | Mapping[str, Any] | OptimalVelocity | None) -> OptimalVeloc
     if unknown:
         raise ValueError(f"ovf {kind.lower()!r} has no parameter {', '.join(unknown)} "
                          f"(expected {', '.join(allowed)})")
-    values = {k: _number(x, f"ovf parameter {k}") for k, x in spec.items()}
+    values: dict[str, Any] = {k: _number(x, f"ovf parameter {k}") for k, x in spec.items()}
     try:
         return cls(**values)
     except ValueError as exc:
@@ -369,11 +371,12 @@ def resolve_base(spec: str, overrides: Sequence[str] = (), ovf: OptimalVelocity 
         if not sep or not key.strip():
             raise ValueError(f"bad model parameter {item!r}: expected NAME=VALUE with a number")
     if spec.lower() in BASE_MODELS:
+        params: dict[str, float | OptimalVelocity] = dict(values)
         if ovf is not None:
             if spec.lower() == "idm":
                 raise ValueError("the IDM has no optimal velocity function: --ovf does not apply")
-            values = {"V": ovf, **values}
-        return base_model(spec, **values)
+            params = {"V": ovf, **values}
+        return base_model(spec, **params)
     if not spec.endswith((".toml", ".py")):
         raise ValueError(f"unknown base model {spec!r}: expected one of {', '.join(BASE_MODELS)} "
                          f"or a model file (.toml or .py)")
@@ -390,7 +393,7 @@ _SWITCHING = (sp.Abs, sp.Max, sp.Min, sp.Piecewise, sp.sign, sp.Heaviside)
 def _switch_quantities(node: sp.Basic) -> list[sp.Expr]:
     """Quantities that vanish where ``node`` switches (for Max/Min: its arguments, compared)."""
     if isinstance(node, sp.Piecewise):
-        out = []
+        out: list[sp.Expr] = []
         for _, cond in node.args:
             rels = [cond] if isinstance(cond, sp.core.relational.Relational) else \
                 sorted(cond.atoms(sp.core.relational.Relational), key=sp.default_sort_key)
@@ -405,13 +408,15 @@ def _switches(node: sp.Basic, vals: list[np.ndarray], tol: float = 1e-9) -> np.n
     if isinstance(node, (sp.Max, sp.Min)):
         stack = np.sort(np.stack(np.broadcast_arrays(*vals)), axis=0)
         first, second = (stack[-1], stack[-2]) if isinstance(node, sp.Max) else (stack[0], stack[1])
-        return np.abs(first - second) <= tol * (1 + np.maximum(np.abs(first), np.abs(second)))
+        tie: np.ndarray = np.abs(first - second) <= tol * (1 + np.maximum(np.abs(first), np.abs(second)))
+        return tie
     if not vals:
         return np.zeros((), dtype=bool)
-    return np.any(np.stack(np.broadcast_arrays(*[np.abs(x) <= tol for x in vals])), axis=0)
+    at_zero: np.ndarray = np.any(np.stack(np.broadcast_arrays(*[np.abs(x) <= tol for x in vals])), axis=0)
+    return at_zero
 
 
-def validate_law(model: CarFollowingModel, headways) -> None:
+def validate_law(model: CarFollowingModel, headways: npt.ArrayLike) -> None:
     """Refuse a law the linear analysis cannot use on these headways (one-line ValueError).
 
     Checked at every headway, at the sensitivities ``a = 1`` and ``a = 0.5``:
@@ -446,7 +451,7 @@ def validate_law(model: CarFollowingModel, headways) -> None:
     Traceback (most recent call last):
     ...
     ValueError: law 'custom': Abs(Delta_v) switches at the steady state h = 22 m, Delta_v = 0, v = 10 m/s (a = 1): its derivative is not defined there
-    """
+    """  # noqa: E501 (a doctest's one-line error message)
     try:
         hw = np.asarray(headways, dtype=float).ravel()
     except (TypeError, ValueError):
@@ -497,7 +502,7 @@ def validate_law(model: CarFollowingModel, headways) -> None:
                                  f"derivative is not defined there")
         with np.errstate(all="ignore"):
             try:
-                parts = model.partials(hw, sens, speed=speed, rel_speed=zero)
+                parts: Sequence[np.ndarray] = model.partials(hw, sens, speed=speed, rel_speed=zero)
             except failed:
                 parts = [np.full_like(hw, np.nan)] * 3
         for pname, part in zip(("f_h", "f_dv", "f_v"), parts):

@@ -37,8 +37,7 @@ from .arrangement import Arrangement
 from .delays import DelayMethod
 from .linear import LinearRing
 from .platoon import PlatoonModel
-from .string_stability import (DEFAULT_PADE, OpenString, as_arrangement, as_model, check_count,
-                               check_index, check_point)
+from .string_stability import DEFAULT_PADE, OpenString, as_arrangement, as_model, check_count, check_index, check_point
 
 if TYPE_CHECKING:
     import control
@@ -88,8 +87,9 @@ def pade_realization(tau: float, method: DelayMethod | str = DEFAULT_PADE
     return A * (1 / scale)[:, None] * scale[None, :], B / scale[:, None], C * scale[None, :], np.array([[D]])
 
 
-def _assemble(n: int, base: int, n_in: int, row, state, inp, lag, coef, reaction: float,
-              method: DelayMethod, label: str):
+def _assemble(n: int, base: int, n_in: int, row: np.ndarray, state: np.ndarray, inp: np.ndarray,
+              lag: np.ndarray, coef: np.ndarray, reaction: float, method: DelayMethod,
+              label: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """``A, B`` and the delay states' names of ``n`` vehicles whose couplings read base state
     ``state[e]`` (or, where ``state[e] < 0``, input ``inp[e]``); positions are base states
     ``0..n-1`` and speeds ``n..2n-1``."""
@@ -114,14 +114,14 @@ def _assemble(n: int, base: int, n_in: int, row, state, inp, lag, coef, reaction
     B = np.zeros((total, n_in))
     A[np.arange(n), n + np.arange(n)] = 1.0  # positions' derivatives are the speeds
 
-    def signal(sel):
+    def signal(sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The linear form (over states, over inputs) of a sum of couplings."""
         s, u = np.zeros(total), np.zeros(n_in)
         np.add.at(s, state[sel & (state >= 0)], coef[sel & (state >= 0)])
         np.add.at(u, inp[sel & (state < 0)], coef[sel & (state < 0)])
         return s, u
 
-    def through(block, s, u):
+    def through(block: tuple[int, float], s: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Feed the form ``(s, u)`` into ``block``; return the form of the block's output."""
         Ab, Bb, Cb, Db = real[block[1]]
         k = offset[block]
@@ -147,7 +147,7 @@ def _assemble(n: int, base: int, n_in: int, row, state, inp, lag, coef, reaction
 
 
 def ring_state_space(model: PlatoonModel | str, arrangement: Arrangement | str | int, h: float, a: float,
-                     cells: int = 1, *, method: DelayMethod | str = DEFAULT_PADE) -> "control.StateSpace":
+                     cells: int = 1, *, method: DelayMethod | str = DEFAULT_PADE) -> control.StateSpace:
     """The linearized ring of ``cells`` cells (``M = cells n`` vehicles) as a state space.
 
     Parameters
@@ -221,7 +221,7 @@ def ring_state_space(model: PlatoonModel | str, arrangement: Arrangement | str |
 
 def string_state_space(model: PlatoonModel | str, arrangement: Arrangement | str | int, h: float, a: float,
                        cells: int = 1, *, output: int = 0,
-                       method: DelayMethod | str = DEFAULT_PADE) -> "control.StateSpace":
+                       method: DelayMethod | str = DEFAULT_PADE) -> control.StateSpace:
     """The open string of :func:`~stability.string_stability.head_to_tail_transfer` as a state space.
 
     Input ``v_in``: the speed deviation of the vehicle the string's front vehicle follows (its

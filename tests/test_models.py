@@ -15,16 +15,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 from scipy.optimize import brentq
 
+from reference import full_jacobian
 from stability import Arrangement, LinearRing, NeutralSolver, PlatoonModel, ovm, stability_map
 from stability.criteria import longwave_coefficients, wilson_ward, wilson_ward_critical
 from stability.maps import continuum_modes
 from stability.models import base_model, fvdm, idm, load_model, model_from_expression, resolve_base
 from stability.ovf import CosineOVF, TanhOVF
-from reference import full_jacobian
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "docs" / "examples" / "tanh_ovm_dv.toml"
@@ -268,7 +267,7 @@ def test_stabmap_base_idm_json_reports_wilson_ward():
     ("simulate.cli", ["--base", "idm", "--base-param", "T=x"]),
 ])
 def test_cli_bad_base_is_one_line_exit_2(cli, args):
-    out = subprocess.run([sys.executable, "-m", cli, *args, "--quiet" if cli == "stability.cli" else "--no-progress"],
+    out = subprocess.run([sys.executable, "-m", cli, *args, "--quiet"],
                          capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 2
     assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
@@ -278,7 +277,7 @@ def test_ringsim_with_model_file_matches_api():
     from simulate import RingConfig, simulate
 
     out = subprocess.run([sys.executable, "-m", "simulate.cli", "--base", str(EXAMPLE), "--base-param", "k=0.2",
-                          "--model", "twoway", "--N", "4", "--T", "30", "--format", "json", "--no-progress"],
+                          "--model", "twoway", "--N", "4", "--T", "30", "--format", "json", "--quiet"],
                          capture_output=True, text=True, check=True, cwd=ROOT)
     d = json.loads(out.stdout)
     base = resolve_base(str(EXAMPLE), ["k=0.2"])
@@ -309,5 +308,5 @@ def test_law_cubic_in_sqrt_a_uses_the_companion_branch_roots():
     assert law.sensitivity_form == (2, 3)
     for h in (15.0, 22.0):
         slope = float(CosineOVF().derivative(h))
-        expected = brentq(lambda x: x / 2 + 0.1 * x**1.5 - slope, 1e-6, 5.0, xtol=1e-14)
+        expected = brentq(lambda x, slope=slope: x / 2 + 0.1 * x**1.5 - slope, 1e-6, 5.0, xtol=1e-14)
         assert continuum_critical(law, h).critical_a == pytest.approx(expected, rel=1e-9)

@@ -15,12 +15,17 @@ import pytest
 
 from simulate import DelayNoise, Perturbation, RingConfig, simulate, simulate_ensemble
 from simulate.metrics import headway_spread, ring_headways, settling_time
-from stability import (Arrangement, CarFollowingModel, CosineOVF, PlatoonModel, TanhOVF,
-                       equilibrium, ovm, parse_arrangement)
-from stability.symbols import a as a_sym
-from stability.symbols import dv as dv_sym
-from stability.symbols import h as h_sym
-from stability.symbols import v as v_sym
+from stability import (
+    Arrangement,
+    CarFollowingModel,
+    CosineOVF,
+    PlatoonModel,
+    TanhOVF,
+    equilibrium,
+    ovm,
+    parse_arrangement,
+)
+from stability.symbols import a as a_sym, dv as dv_sym, h as h_sym, v as v_sym
 
 #: A base law with a relative-speed term (full velocity difference model), to check the sign
 #: and gap scaling of ``DV`` on every kind of term.
@@ -362,8 +367,7 @@ def test_negative_delay_is_rejected_by_the_model():
 # --------------------------------------------------------------------------------------------
 # property: any arrangement, any connection
 # --------------------------------------------------------------------------------------------
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
+from hypothesis import given, settings, strategies as st  # noqa: E402
 
 
 @settings(max_examples=25, deadline=None)
