@@ -1,16 +1,48 @@
-"""Time-domain ring-road simulation of the platoon models of :mod:`stability` (paper Section 4)."""
+"""Time-domain ring-road simulation of the platoon models of :mod:`stability` (paper Section 4).
 
-from .config import DelayNoise, Perturbation, RingConfig
-from .metrics import (Summary, headway_spread, ring_headways, settling_time, speed_envelope,
-                      summary_table)
-from .result import SimulationResult, load_npz
-from .scenarios import Scenario, evenly_mixed, paper_scenarios, scenario, segregated
-from .ring import grid, simulate, simulate_ensemble
+Public names are loaded on first use (PEP 562): ``import simulate`` stays cheap.
+"""
 
-__all__ = [
-    "DelayNoise", "Perturbation", "RingConfig",
-    "Summary", "summary_table", "headway_spread", "ring_headways", "settling_time", "speed_envelope",
-    "SimulationResult", "load_npz",
-    "grid", "simulate", "simulate_ensemble",
-    "Scenario", "evenly_mixed", "paper_scenarios", "scenario", "segregated",
-]
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from stability.command import version as _version
+
+__version__ = _version()
+
+#: public name -> the module that defines it
+_EXPORTS = {
+    "DelayNoise": "config", "Perturbation": "config", "RingConfig": "config",
+    "Summary": "metrics", "summary_table": "metrics", "headway_spread": "metrics",
+    "ring_headways": "metrics", "settling_time": "metrics", "speed_envelope": "metrics",
+    "SimulationResult": "result", "load_npz": "result",
+    "grid": "ring", "simulate": "ring", "simulate_ensemble": "ring",
+    "Scenario": "scenarios", "evenly_mixed": "scenarios", "paper_scenarios": "scenarios",
+    "scenario": "scenarios", "segregated": "scenarios",
+}
+
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'simulate' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:
+    from .config import DelayNoise, Perturbation, RingConfig
+    from .metrics import (Summary, headway_spread, ring_headways, settling_time, speed_envelope,
+                          summary_table)
+    from .result import SimulationResult, load_npz
+    from .ring import grid, simulate, simulate_ensemble
+    from .scenarios import Scenario, evenly_mixed, paper_scenarios, scenario, segregated

@@ -6,7 +6,7 @@ before the run starts, and every problem is one line on stderr (:mod:`simulate.c
 * exit status 2, bad input: a value that is not a finite number (``--T nan``), out of range, or
   inconsistent with another (``--N 1000`` with 120 vehicles); an option that would have no
   effect (``--p`` without the two-way connection, communication delays without connected
-  platoons, ``--a-max`` with ``--no-cap``, ``--plot-format`` without ``--plot``, ``--N`` with
+  platoons, ``--acc-max`` with ``--no-cap``, ``--plot-format`` without ``--plot``, ``--N`` with
   ``--arrangement``) or that the ``--scenario`` already sets; an initial state with overlapping
   vehicles; an output path that is not a writable ``.npz`` file (or figure prefix); work beyond
   the limits of :mod:`simulate.limits` (``--force`` runs it anyway); in ``--linear`` mode, a time
@@ -31,17 +31,24 @@ import sys
 from dataclasses import replace
 from typing import Sequence
 
-from .command import (EXIT_FAILED, EXIT_OK, OneLineParser, finite_float, float_or_inf,
-                      run_command)
+from stability.command import (EXIT_FAILED, EXIT_OK, CommandParser, finite_float, float_or_inf,
+                               run_command, version)
 
 __all__ = ["main", "build_parser", "config_from_args"]
 
 PROG = "ringsim"
 
-#: Defaults of the options whose explicit use is checked (they are ``None`` when not given).
-DEFAULTS = {"model": "none", "N": 5, "p": 0.3, "delay": 0.0, "delay_target": "headway",
-            "reaction_delay": 0.0, "delay_noise_scale": 0.2, "delay_noise_hold": 0.0,
-            "a_max": 3.0, "a_brake": -8.0, "tau_safe": 4.0, "plot_every": 6, "plot_format": "png"}
+def _defaults() -> dict:
+    """Defaults of the options whose explicit use is checked (they are ``None`` when not given):
+    the schema's, with the paper's Section 4 setup where it differs from the maps'."""
+    from stability.options import OPTIONS
+
+    names = ("p", "delay", "delay_target", "reaction_delay", "acc_max", "a_brake", "tau_safe")
+    return {**{n: OPTIONS[n].default for n in names}, "model": "none", "N": 5,
+            "delay_noise_scale": 0.2, "delay_noise_hold": 0.0, "plot_every": 6, "plot_format": "png"}
+
+
+DEFAULTS = _defaults()
 
 #: Options a ``--scenario`` sets (its model, arrangement and delays), with their flags.
 SCENARIO_SETS = (("model", "--model"), ("N", "--N"), ("arrangement", "--arrangement"),
@@ -51,67 +58,48 @@ SCENARIO_SETS = (("model", "--model"), ("N", "--N"), ("arrangement", "--arrangem
                  ("delay_noise_hold", "--delay-noise-hold"))
 
 
-def _floats3(text: str) -> tuple[float, float, float]:
-    parts = [p for p in text.replace(" ", "").split(",") if p]
-    if len(parts) != 3:
-        raise argparse.ArgumentTypeError(f"expected h_s,h_f,v_f (three numbers), got {text!r}")
-    try:
-        vals = tuple(float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected three numbers, got {text!r}") from None
-    if not all(math.isfinite(x) for x in vals):
-        raise argparse.ArgumentTypeError(f"expected three finite numbers, got {text!r}")
-    return vals  # type: ignore[return-value]
-
-
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (defaults: the paper's Section 4)."""
-    from stability import CONNECTIONS
+    """The argument parser (defaults: the paper's Section 4; options from
+    :data:`stability.options.OPTIONS`)."""
+    from stability.options import add_format, add_option, add_ovf, add_quiet
 
     from .plot import FIGURE_FORMATS
 
     num = finite_float
-    p = OneLineParser(prog=PROG, description="Ring-road simulation of multi-platoon car-following "
+    D = DEFAULTS
+    p = CommandParser(prog=PROG, description="Ring-road simulation of multi-platoon car-following "
                       "models (defaults: the paper's Section 4 setup).",
                       epilog="Exit status: 0 done; 1 the state became non-finite (summary printed); "
                              "2 bad input or refused work; 130 interrupted.")
     g = p.add_argument_group("model")
-    g.add_argument("--model", choices=CONNECTIONS, default=None,
-                   help="connection between platoons (ovm: all HDVs) [none]")
-    g.add_argument("--N", type=int, default=None, help="platoon size (uniform platoons) [5]")
-    g.add_argument("--arrangement", help="cell of platoons, front to back, e.g. '6,1,1' or '6x15,1x30' "
-                   "(1 = HDV); instead of --N")
+    add_option(g, "model", default=None, shown_default=D["model"])
+    add_option(g, "N", type=int, default=None, shown_default=D["N"])
+    add_option(g, "arrangement")
     g.add_argument("--scenario", help="one of the paper's scenarios (see --list-scenarios); "
                    "sets model, arrangement and delays (those options cannot be given with it)")
     g.add_argument("--list-scenarios", action="store_true", help="list the paper's scenarios and exit")
-    g.add_argument("--a", type=num, default=0.6, help="sensitivity a, 1/s [0.6]")
-    g.add_argument("--p", type=num, default=None, help="smoothing factor p (two-way only) [0.3]")
-    g.add_argument("--base", default="ovm", metavar="{ovm,fvdm,idm,FILE}",
-                   help="base car-following law: OVM, full velocity difference model, intelligent "
-                        "driver model, or a model file (.toml or .py; see docs/own-model.md) [ovm]")
-    g.add_argument("--base-param", action="append", default=[], metavar="NAME=VALUE",
-                   help="a parameter of the base law, e.g. T=1.2 (repeatable)")
-    g.add_argument("--ovf", type=_floats3, default=None, metavar="HS,HF,VF",
-                   help="cosine OVF of the OVM/FVDM: h_s, h_f (m), v_f (m/s) [7,37,20]")
+    add_option(g, "a", type=num)
+    add_option(g, "p", type=num, default=None, shown_default=D["p"])
+    add_option(g, "base", metavar="{ovm,fvdm,idm,FILE}")
+    add_option(g, "base_param", action="append", default=[], metavar="NAME=VALUE")
+    add_ovf(g)
     g = p.add_argument_group("delays")
-    g.add_argument("--delay", type=num, default=None,
-                   help="forward communication delay tau_f, s (front/two-way only) [0]")
-    g.add_argument("--delay-bwd", type=num, default=None, help="backward delay tau_b, s (two-way only) [= --delay]")
-    g.add_argument("--delay-target", choices=("headway", "remote"), default=None,
-                   help="delay the whole headway (paper) or the remote vehicle only [headway]")
-    g.add_argument("--reaction-delay", type=num, default=None, help="reaction time tau_r, s [0]")
+    add_option(g, "delay", type=num, default=None, shown_default=D["delay"], metavar="T")
+    add_option(g, "delay_bwd", type=num, metavar="T")
+    add_option(g, "delay_target", default=None, shown_default=D["delay_target"])
+    add_option(g, "reaction_delay", type=num, default=None, shown_default=D["reaction_delay"], metavar="T")
     g.add_argument("--delay-noise", choices=("none", "uniform", "exponential"), default=None,
-                   help="random part r_d of t_d = t0 + r_d [none]")
+                   help="random part r_d of tau = tau_0 + r_d [none]")
     g.add_argument("--delay-noise-scale", type=num, default=None,
                    help="r_d ~ U(0, scale) or exponential with this mean, s [0.2]")
     g.add_argument("--delay-noise-hold", type=float_or_inf, default=None,
                    help="seconds a draw is held (0: every step, inf: once per run) [0]")
     g = p.add_argument_group("ring and run")
-    g.add_argument("--vehicles", type=int, default=120, help="vehicles on the ring [120]")
-    g.add_argument("--L", type=num, default=2640.0, help="ring length, m [2640]")
-    g.add_argument("--T", type=num, default=4000.0, help="duration, s [4000]")
-    g.add_argument("--dt", type=num, default=0.1, help="time step, s [0.1]")
-    g.add_argument("--seed", type=int, default=0, help="seed of the initial perturbation and delay noise [0]")
+    add_option(g, "vehicles", type=int)
+    add_option(g, "L", type=num)
+    add_option(g, "T", type=num)
+    add_option(g, "dt", type=num)
+    add_option(g, "seed", type=int)
     g.add_argument("--perturbation", type=num, default=2.5, help="position perturbation amplitude, m [2.5]")
     g.add_argument("--speed-perturbation", type=num, default=2.5, help="speed perturbation amplitude, m/s [2.5]")
     g.add_argument("--mode", type=int, default=None, help="perturb along Fourier mode K instead of at random")
@@ -119,10 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run work beyond the size limits (about 1e10 vehicle-steps or 4 GiB), or a "
                         "--linear run with a time step beyond the scheme's stability limit")
     g = p.add_argument_group("nonlinear modifications")
-    g.add_argument("--a-max", type=num, default=None, help="maximum acceleration a_m, m/s^2 [3]")
-    g.add_argument("--a-brake", type=num, default=None, help="emergency braking a_b, m/s^2 [-8]")
-    g.add_argument("--tau-safe", type=num, default=None, help="safety time headway of h_m, s [4]")
-    g.add_argument("--length", type=num, default=5.0, help="vehicle length l, m [5]")
+    add_option(g, "acc_max", type=num, default=None, shown_default=D["acc_max"])
+    add_option(g, "a_brake", type=num, default=None, shown_default=D["a_brake"])
+    add_option(g, "tau_safe", type=num, default=None, shown_default=D["tau_safe"])
+    add_option(g, "vehicle_length", type=num)
     g.add_argument("--no-cap", action="store_true", help="no maximum-acceleration cap")
     g.add_argument("--no-braking", action="store_true", help="no emergency braking")
     g.add_argument("--allow-negative-speed", action="store_true", help="do not clip speeds at 0")
@@ -134,8 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--plot", metavar="PREFIX", help="write PREFIX-headways, PREFIX-speeds, PREFIX-spacetime figures")
     g.add_argument("--plot-every", type=int, default=None, help="headway figure: every K-th vehicle [6]")
     g.add_argument("--plot-format", default=None, choices=FIGURE_FORMATS, help="figure format [png]")
-    g.add_argument("--format", choices=("text", "json"), default="text", help="summary format [text]")
-    g.add_argument("--no-progress", action="store_true", help="no progress line")
+    add_format(g)
+    add_quiet(g, legacy_no_progress=True)
     g.add_argument("--backend", choices=("numba", "python"), default="numba", help="time-stepping kernel [numba]")
     return p
 
@@ -201,15 +189,15 @@ def config_from_args(args: argparse.Namespace):
     linear = args.linear
     cap = not (linear or args.no_cap)
     braking = not (linear or args.no_braking)
-    for name, flag, on, switch in (("a_max", "--a-max", cap, "--no-cap"),
+    for name, flag, on, switch in (("acc_max", "--acc-max", cap, "--no-cap"),
                                    ("a_brake", "--a-brake", braking, "--no-braking"),
                                    ("tau_safe", "--tau-safe", braking, "--no-braking")):
         if _given(args, name) and not on:
             raise ValueError(f"{flag} has no effect with {'--linear' if linear else switch}")
     return RingConfig(
         model=model, arrangement=arrangement, vehicles=args.vehicles, L=args.L, T=args.T, dt=args.dt,
-        a=args.a, a_max=_value(args, "a_max"), a_brake=_value(args, "a_brake"),
-        tau_safe=_value(args, "tau_safe"), vehicle_length=args.length, cap_acceleration=cap,
+        a=args.a, a_max=_value(args, "acc_max"), a_brake=_value(args, "a_brake"),
+        tau_safe=_value(args, "tau_safe"), vehicle_length=args.vehicle_length, cap_acceleration=cap,
         emergency_braking=braking, nonnegative_speed=not (linear or args.allow_negative_speed),
         perturbation=Perturbation(args.perturbation, args.speed_perturbation, args.mode),
         delay_noise=noise, seed=args.seed, save_interval=args.save_interval,
@@ -319,7 +307,7 @@ def _run(argv: Sequence[str] | None) -> int:
                              "--force runs it anyway)")
         print(f"{PROG}: warning: {limit.message()}", file=sys.stderr)
 
-    progress = None if args.no_progress else Progress(PROG)
+    progress = None if args.quiet else Progress(PROG)
     try:
         result = simulate(cfg, backend=args.backend, progress=progress)
     finally:
@@ -327,7 +315,7 @@ def _run(argv: Sequence[str] | None) -> int:
             progress.close()
     _write_outputs(args, result)
     if args.format == "json":
-        out = result.summary()
+        out = {"version": version(), **result.summary()}
         out["parameters"] = _finite(result.parameters())
         print(json.dumps(out, allow_nan=False))
     else:

@@ -13,6 +13,7 @@ from typing import Any, Literal
 import numpy as np
 
 from stability import Arrangement, PlatoonModel
+from stability.options import default
 
 __all__ = ["Perturbation", "DelayNoise", "RingConfig"]
 
@@ -129,7 +130,7 @@ class RingConfig:
     a : float
         Sensitivity, 1/s.
     a_max : float
-        Maximum acceleration ``a_m``, m/s^2.
+        Maximum acceleration ``a_m``, m/s^2 (``ringsim --acc-max``).
     a_brake : float
         Emergency braking deceleration ``a_b < 0``, m/s^2.
     tau_safe : float
@@ -162,15 +163,16 @@ class RingConfig:
 
     model: PlatoonModel = field(default_factory=lambda: PlatoonModel("none"))
     arrangement: Arrangement = field(default_factory=lambda: Arrangement.uniform(5))
-    vehicles: int = 120
-    L: float = 2640.0
-    T: float = 4000.0
-    dt: float = 0.1
-    a: float = 0.6
-    a_max: float = 3.0
-    a_brake: float = -8.0
-    tau_safe: float = 4.0
-    vehicle_length: float = 5.0
+    # the defaults of the parameter schema (stability.options), which the commands show
+    vehicles: int = default("vehicles")
+    L: float = default("L")
+    T: float = default("T")
+    dt: float = default("dt")
+    a: float = default("a")
+    a_max: float = default("acc_max")
+    a_brake: float = default("a_brake")
+    tau_safe: float = default("tau_safe")
+    vehicle_length: float = default("vehicle_length")
     cap_acceleration: bool = True
     emergency_braking: bool = True
     nonnegative_speed: bool = True

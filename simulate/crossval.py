@@ -19,7 +19,7 @@ The simulator's modified Euler scheme is first order in ``dt``: its growth rate 
 ``dt omega^2 / 4``). Each configuration is therefore run at ``dt`` and ``dt / 2`` and the rate
 is Richardson-extrapolated, ``2 s(dt/2) - s(dt)``; both raw rates are reported too.
 
-Run ``python -m simulate.crossval`` for the table (``--quick`` for the short-ring subset the
+Run ``platoon-crossval`` for the table (``--quick`` for the short-ring subset the
 tests use, ``--vehicles 120`` for the paper's ring).
 """
 
@@ -28,14 +28,15 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
 from stability import Arrangement, LinearRing, PlatoonModel, parse_arrangement
 from stability.roots import mode_roots, ring_modes
 
-from .command import OneLineParser, run_command
+from stability.command import CommandParser, run_command, version
+
 from .config import Perturbation, RingConfig
 from .result import SimulationResult
 from .ring import simulate_ensemble
@@ -228,7 +229,8 @@ def run_length(rate: float, lo: float = 60.0, hi: float = 1500.0, e_folds: float
 
 def growth_rate_comparison(cases: Sequence[CrossvalCase], amplitude: float = 1e-3,
                            rtol: float = RTOL, atol: float = ATOL,
-                           fit_start: float = 1 / 3, save_interval: float = 0.2) -> ComparisonTable:
+                           fit_start: float = 1 / 3, save_interval: float = 0.2,
+                           progress: Callable[[float], None] | None = None) -> ComparisonTable:
     """Simulate every case in the linear regime and compare with the predicted rightmost root.
 
     Parameters
@@ -245,6 +247,8 @@ def growth_rate_comparison(cases: Sequence[CrossvalCase], amplitude: float = 1e-
         ``4 / gap`` (see :func:`predicted_root`).
     save_interval : float
         Stored-frame interval, s (a multiple of both steps).
+    progress : callable, optional
+        Called with the completed fraction (0..1) of each batch of runs.
 
     Returns
     -------
@@ -281,7 +285,7 @@ def growth_rate_comparison(cases: Sequence[CrossvalCase], amplitude: float = 1e-
         runs = [cfg.replace(T=T, dt=d, perturbation=pert, save_interval=save_interval).linear()
                 for d in (cfg.dt, cfg.dt / 2)]
         plans.append((case, mode, th, root, T, (t0, T), runs))
-    results = simulate_ensemble([r for p in plans for r in p[6]])
+    results = simulate_ensemble([r for p in plans for r in p[6]], progress=progress)
     rows = []
     for i, (case, mode, th, root, T, window, runs) in enumerate(plans):
         raw = tuple(fit_growth_rate(res.t, perturbation_norm(res), window)
@@ -358,15 +362,27 @@ def format_table(table: ComparisonTable) -> str:
     return "\n".join(lines)
 
 
-def _run(argv: Sequence[str] | None) -> int:
-    from .limits import check_workload
+def build_parser() -> CommandParser:
+    """The argument parser of ``platoon-crossval``."""
+    from stability.options import add_format, add_quiet
 
-    ap = OneLineParser(prog="platoon-crossval", description=__doc__.split("\n")[0])
-    ap.add_argument("--vehicles", type=int, default=40, help="ring size (default 40; the paper: 120)")
+    ap = CommandParser(prog="platoon-crossval", description=__doc__.split("\n")[0],
+                       epilog="Exit status: 0 every row agrees; 1 a row disagrees; 2 bad input; "
+                              "130 interrupted.")
+    ap.add_argument("--vehicles", type=int, default=40, help="ring size [40; the paper: 120]")
     ap.add_argument("--quick", action="store_true", help="the short subset the tests run")
-    ap.add_argument("--format", choices=("text", "json"), default="text")
+    add_format(ap)
+    add_quiet(ap)
     ap.add_argument("--force", action="store_true",
                     help="run a table beyond the size limits (about 1e10 vehicle-steps or 4 GiB)")
+    return ap
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    from .limits import check_workload
+    from .progress import Progress
+
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.vehicles < 8:
         ap.error(f"--vehicles {args.vehicles}: expected an integer >= 8")
@@ -376,10 +392,15 @@ def _run(argv: Sequence[str] | None) -> int:
     check_workload([c.config.replace(T=4000.0 if c.mode is None else 1500.0, dt=d,
                                      save_interval=0.2).linear()
                     for c in cases for d in (c.config.dt, c.config.dt / 2)], force=args.force)
-    table = growth_rate_comparison(cases)
+    progress = None if args.quiet else Progress("platoon-crossval")
+    try:
+        table = growth_rate_comparison(cases, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
     if args.format == "json":
         import json
-        print(json.dumps(table.to_dicts(), indent=1))
+        print(json.dumps({"version": version(), "rows": table.to_dicts()}, indent=1))
     else:
         print(format_table(table))
         print(f"\n{sum(r.agrees for r in table.rows)}/{len(table.rows)} within "

@@ -1,4 +1,4 @@
-"""The paper's mixed-autonomy rings (Section 4.3) analysed exactly: ``python -m simulate.mixed``.
+"""The paper's mixed-autonomy rings (Section 4.3) analysed exactly: ``platoon-mixed``.
 
 For each 120-vehicle arrangement of :func:`simulate.scenarios.segregated` and
 :func:`simulate.scenarios.evenly_mixed` (no connection, no delay, ``h = 22`` m): the HDV count,
@@ -15,12 +15,13 @@ import json
 import sys
 from collections import Counter
 from dataclasses import asdict, dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 from stability import Arrangement, PlatoonModel, parse_arrangement
 from stability.mixed import growth_rate, order_check, stable_intervals
 
-from .command import OneLineParser, finite_float, run_command
+from stability.command import CommandParser, finite_float, run_command, version
+
 from .scenarios import evenly_mixed, segregated
 
 __all__ = ["MixedRow", "paper_arrangements", "mixed_autonomy_table", "format_mixed_table", "main"]
@@ -70,7 +71,7 @@ def _multiset(arr: Arrangement) -> str:
 
 def mixed_autonomy_table(h: float = 22.0, a: float = 0.6, a_max: float = 5.0,
                          names: Sequence[str] | None = None, permutations: int = 2,
-                         samples: int = 25) -> list[MixedRow]:
+                         samples: int = 25, progress: Callable[[float], None] | None = None) -> list[MixedRow]:
     """The exact linear analysis of the paper's mixed rings (no connection, no delay).
 
     Parameters
@@ -85,11 +86,14 @@ def mixed_autonomy_table(h: float = 22.0, a: float = 0.6, a_max: float = 5.0,
         Random reorderings for the order-invariance column (0: skip).
     samples : int
         Scan points of :func:`stability.mixed.stable_intervals`.
+    progress : callable, optional
+        Called with the completed fraction (0..1) after each ring.
     """
     model = PlatoonModel("none")
     arrs = paper_arrangements()
     rows = []
-    for name in names or list(arrs):
+    todo = list(names or arrs)
+    for k, name in enumerate(todo):
         arr = arrs[name]
         iv = stable_intervals(model, arr, h, a_max, samples=samples, tol=1e-7)
         crit = iv[-1][0] if iv and iv[-1][1] is None else None
@@ -100,6 +104,8 @@ def mixed_autonomy_table(h: float = 22.0, a: float = 0.6, a_max: float = 5.0,
                              _multiset(arr), growth_rate(model, arr, h, a),
                              [[float(lo), None if hi is None else float(hi)] for lo, hi in iv],
                              None if crit is None else float(crit), spread, PAPER.get(name, "")))
+        if progress is not None:
+            progress((k + 1) / len(todo))
     return rows
 
 
@@ -123,13 +129,24 @@ def _positive(text: str) -> float:
     return val
 
 
-def _run(argv: Sequence[str] | None) -> int:
-    ap = OneLineParser(prog="platoon-mixed", description=__doc__.split("\n")[0])
-    ap.add_argument("--a", type=_positive, default=0.6, help="sensitivity of the growth-rate column, 1/s [0.6]")
-    ap.add_argument("--h", type=_positive, default=22.0, help="equilibrium headway, m [22]")
-    ap.add_argument("--a-max", type=_positive, default=5.0, help="upper end of the a range, 1/s [5]")
+def build_parser() -> CommandParser:
+    """The argument parser of ``platoon-mixed``."""
+    from stability.options import add_format, add_option, add_quiet
+
+    ap = CommandParser(prog="platoon-mixed", description=__doc__.split("\n")[0].split(":")[0] + ".")
+    add_option(ap, "a", type=_positive, help="sensitivity of the growth-rate column, 1/s [0.6]")
+    add_option(ap, "h", type=_positive)
+    add_option(ap, "a_max", type=_positive)
     ap.add_argument("--only", nargs="*", help="subset of the case names")
-    ap.add_argument("--format", choices=("text", "json"), default="text")
+    add_format(ap)
+    add_quiet(ap)
+    return ap
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    from .progress import Progress
+
+    ap = build_parser()
     args = ap.parse_args(argv)
     known = paper_arrangements()
     for n in args.only or []:
@@ -140,9 +157,14 @@ def _run(argv: Sequence[str] | None) -> int:
         lo, hi = base.ovf.sensitive_range
         ap.error(f"--h {args.h:g}: expected {lo:g} < h < {hi:g} m (V'(h) = 0 there: the OVF is flat, "
                  "the equilibrium degenerate)")
-    rows = mixed_autonomy_table(args.h, args.a, args.a_max, args.only)
+    progress = None if args.quiet else Progress("platoon-mixed")
+    try:
+        rows = mixed_autonomy_table(args.h, args.a, args.a_max, args.only, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
     if args.format == "json":
-        print(json.dumps([asdict(r) for r in rows], indent=1))
+        print(json.dumps({"version": version(), "rows": [asdict(r) for r in rows]}, indent=1))
     else:
         print(format_mixed_table(rows, args.a))
         print(f"\nno connection, no delay, h = {args.h:g} m, 120 vehicles; critical a: stable for "

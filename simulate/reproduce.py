@@ -1,5 +1,5 @@
 """Regenerate every figure of the paper, and summarise every simulation scenario beside its
-linear prediction: ``python -m simulate.reproduce OUTDIR [--quick]``.
+linear prediction: ``platoon-reproduce OUTDIR [--quick]``.
 
 Figures (PNG, each titled with its parameters):
 
@@ -26,7 +26,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -34,7 +34,8 @@ from stability import LinearRing
 from stability.io import atomic_output, atomic_write, check_output_path
 from stability.roots import rightmost_root, ring_modes
 
-from .command import OneLineParser, run_command
+from stability.command import CommandParser, run_command, version
+
 from .ring import simulate_ensemble
 from .scenarios import Scenario, paper_scenarios
 
@@ -172,12 +173,9 @@ def figure_stability_maps(outdir: Path, quick: bool = False) -> list[Path]:
     ]
     paths = []
     for name, title, items in specs:
-        maps, labels = [], []
-        for model, N, delays in items:
-            maps.append(stability_map(model, Arrangement.uniform(N), delays=delays, headways=hs,
-                                      theta_points=tp))
-            labels.append(f"N={N}" if name != "stabplot3" else f"t_d={delays[0]:g} s")
-        ax = plot_stability_maps(maps, labels=labels,
+        maps = [stability_map(model, Arrangement.uniform(N), delays=delays, headways=hs, theta_points=tp)
+                for model, N, delays in items]
+        ax = plot_stability_maps(maps,  # labelled in words ("platoons of 4", "delay 0.8 s")
                                  title=f"Fig. {name}: {title}; continuum, exact (solid), printed theorem (dashed)")
         path = outdir / f"{name}.png"
         _save(ax.figure, path, dpi=110)
@@ -189,7 +187,7 @@ def figure_simulation(name: str, results: dict, path: Path) -> Path:
     """One simulation figure of the paper from finished runs (scenario name -> result)."""
     import matplotlib.pyplot as plt
 
-    from .plot import plot_headways, plot_speed_range
+    from .plot import common_ylim, plot_headways, plot_speed_range
 
     names, panels = FIGURES[name]
     kinds = ["headways", "speeds"] if panels == "both" else [panels]
@@ -206,6 +204,8 @@ def figure_simulation(name: str, results: dict, path: Path) -> Path:
             m = r.metrics
             state = f"settled {m.settling_time:.0f} s" if m.settled else "not settled"
             ax.set_title(f"{n}\n{state}", fontsize="x-small")
+    for i in range(len(kinds)):  # one y-scale per row: stable and unstable rings look different
+        common_ylim(axes[i])
     c = results[names[0]].config
     noise = "" if c.delay_noise is None else \
         f"; r_d ~ {c.delay_noise.kind}(0, {c.delay_noise.scale:g} s), " + \
@@ -260,13 +260,16 @@ def check_outdir(outdir: str | Path) -> Path:
     return out
 
 
-def reproduce(outdir: str | Path, quick: bool = False, seeds: Sequence[int] = (0, 1, 2)) -> dict:
+def reproduce(outdir: str | Path, quick: bool = False, seeds: Sequence[int] = (0, 1, 2),
+              progress: Callable[[str], None] | None = None) -> dict:
     """Write every figure and the scenario summary into ``outdir``; returns the paths and rows.
 
     The folder is checked first (:func:`check_outdir`) and created if needed. Each file is
     written atomically (:mod:`stability.io`): an interrupted or failed run leaves the files
-    finished so far, each complete, and no partial or temporary file.
+    finished so far, each complete, and no partial or temporary file. ``progress``, if given,
+    is called with a line of text after each stage.
     """
+    say = progress or (lambda msg: None)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -275,24 +278,37 @@ def reproduce(outdir: str | Path, quick: bool = False, seeds: Sequence[int] = (0
     T = 400.0 if quick else 4000.0
     paths = [figure_ch3_f1(out / "ch3_f1.png")]
     paths += figure_stability_maps(out, quick)
+    say(f"{len(paths)} figures of the stability maps written")
     scs = paper_scenarios()
     needed = sorted({n for names, _ in FIGURES.values() for n in names})
     runs = simulate_ensemble([scs[n].config(T=T, seed=0, save_interval=1.0) for n in needed])
     results = dict(zip(needed, runs))
     for name in FIGURES:
         paths.append(figure_simulation(name, results, out / f"{name}.png"))
+    say(f"{len(FIGURES)} simulation figures written; the summary runs {len(needed)} scenarios x "
+        f"{len(seeds)} seeds")
     rows = scenario_summary(needed, seeds, T)
     atomic_write(out / "summary.txt", format_summary(rows) + "\n")
-    atomic_write(out / "summary.json", json.dumps([asdict(r) for r in rows], indent=1))
+    atomic_write(out / "summary.json", json.dumps({"version": version(), "rows": [asdict(r) for r in rows]},
+                                                  indent=1))
     return {"figures": paths, "rows": rows}
 
 
-def _run(argv: Sequence[str] | None) -> int:
-    ap = OneLineParser(prog="platoon-reproduce", description=__doc__.split("\n")[0])
+def build_parser() -> CommandParser:
+    """The argument parser of ``platoon-reproduce``."""
+    from stability.options import add_quiet
+
+    ap = CommandParser(prog="platoon-reproduce", description=__doc__.split(":")[0].replace("\n", " ") + ".")
     ap.add_argument("outdir", help="folder of the figures and the summary (created if needed)")
     ap.add_argument("--quick", action="store_true", help="T = 400 s and coarse maps (CI)")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per scenario in the summary [3]")
     ap.add_argument("--summary-only", action="store_true", help="print the scenario summary only")
+    add_quiet(ap)
+    return ap
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error(f"--seeds {args.seeds}: expected an integer >= 1")
@@ -302,7 +318,11 @@ def _run(argv: Sequence[str] | None) -> int:
         print(format_summary(rows))
         return 0
     check_outdir(args.outdir)
-    done = reproduce(args.outdir, args.quick, tuple(range(args.seeds)))
+    report = None
+    if not args.quiet:
+        report = lambda msg: print(f"platoon-reproduce: {msg} ({time.perf_counter() - tic:.0f} s)",  # noqa: E731
+                                   file=sys.stderr)
+    done = reproduce(args.outdir, args.quick, tuple(range(args.seeds)), progress=report)
     print(format_summary(done["rows"]))
     print(f"\n{len(done['figures'])} figures in {args.outdir} ({time.perf_counter() - tic:.0f} s)")
     return 0

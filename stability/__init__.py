@@ -1,35 +1,94 @@
-"""Linear stability analysis of multi-platoon car-following models on a ring road."""
+"""Linear stability analysis of multi-platoon car-following models on a ring road.
 
-from .arrangement import Arrangement, Platoon, parse_arrangement
-from .base import CarFollowingModel, ovm
-from .criteria import LongWaveCriterion, printed_criterion, theorem1, theorem2, wilson_ward
-from .delays import DelayMethod
-from .equilibrium import Equilibrium, equilibrium
-from .linear import Couplings, DelaySystem, LinearRing
-from .maps import StabilityMap, stability_map
-from .models import fvdm, idm, load_model, model_from_expression, validate_law
-from .neutral import NeutralSolver, StableSet
-from .ovf import CosineOVF, OptimalVelocity, TanhOVF
-from .platoon import CONNECTIONS, PlatoonModel, Term, VehicleLaw
-from .roots import mode_roots, rightmost_root, ring_modes
-from .state_space import pade_realization, ring_state_space, string_state_space
-from .string_stability import (OpenString, PeakGain, head_to_tail_response, head_to_tail_transfer,
-                               leader_response, leader_transfer, peak_gain)
+The public names are loaded on first use (PEP 562), so that ``import stability`` and the
+commands' ``--help`` do not pay for SymPy, SciPy and Numba until they are needed.
 
-__all__ = [
-    "Arrangement", "Platoon", "parse_arrangement",
-    "CarFollowingModel", "ovm",
-    "LongWaveCriterion", "printed_criterion", "theorem1", "theorem2", "wilson_ward",
-    "DelayMethod",
-    "Equilibrium", "equilibrium",
-    "Couplings", "DelaySystem", "LinearRing",
-    "StabilityMap", "stability_map",
-    "fvdm", "idm", "load_model", "model_from_expression", "validate_law",
-    "NeutralSolver", "StableSet",
-    "CosineOVF", "OptimalVelocity", "TanhOVF",
-    "CONNECTIONS", "PlatoonModel", "Term", "VehicleLaw",
-    "mode_roots", "rightmost_root", "ring_modes",
-    "pade_realization", "ring_state_space", "string_state_space",
-    "OpenString", "PeakGain", "head_to_tail_response", "head_to_tail_transfer",
-    "leader_response", "leader_transfer", "peak_gain",
-]
+Examples
+--------
+>>> import stability
+>>> stability.PlatoonModel("twoway").connection
+'twoway'
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import types
+from typing import TYPE_CHECKING, Any
+
+from .command import version as _version
+
+__version__ = _version()
+
+#: public name -> the module that defines it
+_EXPORTS = {
+    "Arrangement": "arrangement", "Platoon": "arrangement", "parse_arrangement": "arrangement",
+    "CarFollowingModel": "base", "ovm": "base",
+    "LongWaveCriterion": "criteria", "printed_criterion": "criteria", "theorem1": "criteria",
+    "theorem2": "criteria", "wilson_ward": "criteria",
+    "DelayMethod": "delays",
+    "Equilibrium": "equilibrium", "equilibrium": "equilibrium",
+    "Couplings": "linear", "DelaySystem": "linear", "LinearRing": "linear",
+    "StabilityMap": "maps", "stability_map": "maps",
+    "fvdm": "models", "idm": "models", "load_model": "models", "model_from_expression": "models",
+    "validate_law": "models",
+    "NeutralSolver": "neutral", "StableSet": "neutral",
+    "CosineOVF": "ovf", "OptimalVelocity": "ovf", "TanhOVF": "ovf",
+    "CONNECTIONS": "options", "OPTIONS": "options",
+    "PlatoonModel": "platoon", "Term": "platoon", "VehicleLaw": "platoon",
+    "mode_roots": "roots", "rightmost_root": "roots", "ring_modes": "roots",
+    "pade_realization": "state_space", "ring_state_space": "state_space",
+    "string_state_space": "state_space",
+    "OpenString": "string_stability", "PeakGain": "string_stability",
+    "head_to_tail_response": "string_stability", "head_to_tail_transfer": "string_stability",
+    "leader_response": "string_stability", "leader_transfer": "string_stability",
+    "peak_gain": "string_stability",
+}
+
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'stability' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # the next access is a plain lookup
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+class _Package(types.ModuleType):
+    """The package's module type: ``stability.equilibrium`` stays the function when its
+    module (of the same name) is imported, as with an eager ``from .equilibrium import``."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if isinstance(value, types.ModuleType) and _EXPORTS.get(name) == name:
+            value = getattr(value, name)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
+
+if TYPE_CHECKING:  # the names as static analysers and IDEs see them
+    from .arrangement import Arrangement, Platoon, parse_arrangement
+    from .base import CarFollowingModel, ovm
+    from .criteria import LongWaveCriterion, printed_criterion, theorem1, theorem2, wilson_ward
+    from .delays import DelayMethod
+    from .equilibrium import Equilibrium, equilibrium
+    from .linear import Couplings, DelaySystem, LinearRing
+    from .maps import StabilityMap, stability_map
+    from .models import fvdm, idm, load_model, model_from_expression, validate_law
+    from .neutral import NeutralSolver, StableSet
+    from .options import CONNECTIONS, OPTIONS
+    from .ovf import CosineOVF, OptimalVelocity, TanhOVF
+    from .platoon import PlatoonModel, Term, VehicleLaw
+    from .roots import mode_roots, rightmost_root, ring_modes
+    from .state_space import pade_realization, ring_state_space, string_state_space
+    from .string_stability import (OpenString, PeakGain, head_to_tail_response, head_to_tail_transfer,
+                                   leader_response, leader_transfer, peak_gain)

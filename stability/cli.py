@@ -17,14 +17,19 @@ from typing import Sequence
 
 import numpy as np
 
+from .command import EXIT_UNCERTIFIED
+
 __all__ = ["main", "build_parser"]
 
 PROG = "stabmap"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``stabmap``."""
-    ap = _Parser(
+    """The argument parser of ``stabmap`` (its options come from :data:`stability.options.OPTIONS`)."""
+    from .command import CommandParser
+    from .options import add_format, add_option, add_ovf, add_quiet
+
+    ap = CommandParser(
         prog=PROG,
         description="Exact linear stability maps (stable sensitivity a against equilibrium headway h) "
                     "of multi-platoon car-following models on a ring road or an infinite road.",
@@ -35,60 +40,43 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     g = ap.add_argument_group("model")
-    g.add_argument("--model", choices=["ovm", "none", "front", "twoway"], default="twoway",
-                   help="inter-platoon connection (default: twoway); ovm = every vehicle an HDV")
-    g.add_argument("--N", type=int, default=None, help="identical CAV platoons of size N (default 4)")
-    g.add_argument("--arrangement", metavar="SPEC",
-                   help="a repeating cell instead of --N, front to back: '6,1,1' (a platoon of 6, then "
-                        "two HDVs), '6x15,1x30' (SIZExCOUNT; size 1 = HDV, '1c' = one connected CAV)")
-    g.add_argument("--p", type=float, default=None,
-                   help="smoothing factor for the platoon behind (twoway only; default 0.3)")
-    g.add_argument("--delay", type=float, nargs="+", default=[0.0], metavar="T",
-                   help="forward communication delay(s) t_df in s; several values give several curves")
-    g.add_argument("--delay-bwd", type=float, default=None, metavar="T",
-                   help="backward delay t_db in s (default: equal to each --delay)")
-    g.add_argument("--delay-target", choices=["headway", "remote"], default="headway",
-                   help="delay the whole headway (the paper) or only the remote vehicle's position")
-    g.add_argument("--reaction-delay", type=float, default=0.0, metavar="T",
-                   help="reaction time of every vehicle in s: the whole law acts on the delayed state")
-    g.add_argument("--delay-method", default="exact", metavar="{exact,pade:K,taylor}",
-                   help="exact (transcendental; default), Pade [K/K], or the paper's first-order Taylor")
-    g.add_argument("--base", default="ovm", metavar="{ovm,fvdm,idm,FILE}",
-                   help="base car-following law of every vehicle: the OVM (default), the full velocity "
-                        "difference model, the intelligent driver model, or a model file (.toml or .py; "
-                        "see docs/own-model.md)")
-    g.add_argument("--base-param", action="append", default=[], metavar="NAME=VALUE",
-                   help="a parameter of the base law, e.g. T=1.2 or lambda_dv=0.3 (repeatable)")
-    g.add_argument("--ovf", nargs=3, type=float, default=None, metavar=("HS", "HF", "VF"),
-                   help="cosine optimal velocity function of the OVM/FVDM: h_s, h_f (m), v_f (m/s); "
-                        "default 7 37 20")
+    add_option(g, "model")
+    add_option(g, "N", default=None, shown_default=4, type=int)
+    add_option(g, "arrangement", metavar="SPEC")
+    add_option(g, "p", default=None, shown_default=0.3, type=float)
+    add_option(g, "delay", type=float, nargs="+", default=[0.0], shown_default=0.0, metavar="T",
+               help="forward communication delay(s) tau_f, s; several values give several curves [0]")
+    add_option(g, "delay_bwd", type=float, metavar="T")
+    add_option(g, "delay_target")
+    add_option(g, "reaction_delay", type=float, metavar="T")
+    add_option(g, "delay_method", metavar="{exact,pade:K,taylor}")
+    add_option(g, "base", metavar="{ovm,fvdm,idm,FILE}")
+    add_option(g, "base_param", action="append", default=[], metavar="NAME=VALUE")
+    add_ovf(g)
     s = ap.add_argument_group("scan")
-    s.add_argument("--h", type=float, nargs="+", default=None, metavar="H", help="headway(s) in m")
+    s.add_argument("--h", type=float, nargs="+", default=None, metavar="H", help="headway(s), m")
     s.add_argument("--h-range", type=float, nargs=2, default=None, metavar=("MIN", "MAX"),
-                   help="headway range in m (default: the open interval (h_s, h_f))")
-    s.add_argument("--h-points", type=int, default=61, metavar="K", help="headways in the range (default 61)")
+                   help="headway range, m [the open interval (h_s, h_f)]")
+    s.add_argument("--h-points", type=int, default=61, metavar="K", help="headways in the range [61]")
     d = s.add_mutually_exclusive_group()
-    d.add_argument("--ring-vehicles", type=int, default=None, metavar="M",
-                   help="a finite ring of M vehicles (its discrete Fourier modes)")
-    d.add_argument("--continuum", action="store_true", help="an infinitely long road (default)")
-    s.add_argument("--a-max", type=float, default=5.0, help="upper end of the sensitivity range, 1/s (default 5)")
-    s.add_argument("--theta-points", type=int, default=64, help="continuum: mode angles in (0, pi] (default 64)")
+    add_option(d, "ring_vehicles", type=int, metavar="M")
+    d.add_argument("--continuum", action="store_true", help="an infinitely long road (the default)")
+    add_option(s, "a_max", type=float)
+    add_option(s, "theta_points", type=int)
     o = ap.add_argument_group("output")
-    o.add_argument("--format", choices=["table", "csv", "json"], default="table")
+    add_format(o, ("text", "csv", "json"), legacy_table=True)
     o.add_argument("--plot", metavar="PATH", default=None,
-                   help="figure file, PNG/PDF/SVG by extension (default: stabmap_<model>_<cell>.png)")
+                   help="figure file, PNG/PDF/SVG by extension [stabmap_<model>_<cell>.png]")
     o.add_argument("--no-plot", action="store_true", help="write no figure")
     o.add_argument("--criterion", action="store_true",
                    help="print the derived long-wave criterion beside the paper's printed theorem")
     o.add_argument("--latex", action="store_true", help="with --criterion: LaTeX instead of plain text")
-    o.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    add_quiet(o)
     o.add_argument("--force", action="store_true",
                    help="run work beyond the size limits (cell size, headways, modes, memory)")
     return ap
 
 
-#: Ranges of the physical parameters (beyond them the numbers mean nothing or overflow).
-_RANGES = {"p": (0.0, 100.0), "delay": (0.0, 60.0), "a_max": (0.0, 1e6)}
 #: Size limits of one run (``--force`` lifts them): the engine's dense per-mode matrices
 #: are ``n x n`` at every frequency of a grid of a few thousand points.
 _LIMITS = {"cell vehicles": 400, "headways": 100_000, "modes": 50_000, "memory (GiB)": 8.0}
@@ -98,38 +86,24 @@ class UsageError(ValueError):
     """A bad option value."""
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (the full usage stays in --help)."""
-
-    def error(self, message):  # noqa: D102
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
 def _check(args) -> None:
     if args.N is not None and args.arrangement is not None:
         raise UsageError("give either --N or --arrangement, not both")
     if args.N is not None and args.N < 1:
         raise UsageError(f"--N must be an integer >= 1, got {args.N}")
-    lo, hi = _RANGES["delay"]
+    from .options import OPTIONS
+
     for t in args.delay:
-        if not (np.isfinite(t) and lo <= t <= hi):
-            raise UsageError(f"--delay must be between {lo:g} and {hi:g} s, got {t:g}")
-    for name in ("delay_bwd", "reaction_delay"):
-        t = getattr(args, name)
-        if t is not None and not (np.isfinite(t) and lo <= t <= hi):
-            raise UsageError(f"--{name.replace('_', '-')} must be between {lo:g} and {hi:g} s, got {t:g}")
-    if args.p is not None:
-        lo, hi = _RANGES["p"]
-        if not (np.isfinite(args.p) and lo <= args.p <= hi):
-            raise UsageError(f"--p must be between {lo:g} and {hi:g}, got {args.p:g}")
-        if args.model != "twoway":
-            raise UsageError(f"--p has no effect with --model {args.model}: only the two-way connection "
-                             f"has a backward term")
+        OPTIONS["delay"].check(t)
+    for name in ("delay_bwd", "reaction_delay", "p"):
+        OPTIONS[name].check(getattr(args, name))
+    if args.p is not None and args.model != "twoway":
+        raise UsageError(f"--p has no effect with --model {args.model}: only the two-way connection "
+                         f"has a backward term")
     if args.model == "ovm" and (any(args.delay) or args.delay_bwd):
         raise UsageError("communication delays have no effect with --model ovm (no connection); "
                          "for a driver's reaction time use --reaction-delay")
-    if not (np.isfinite(args.a_max) and 0 < args.a_max <= _RANGES["a_max"][1]):
-        raise UsageError(f"--a-max must be > 0 and <= {_RANGES['a_max'][1]:g} 1/s, got {args.a_max:g}")
+    OPTIONS["a_max"].check(args.a_max)
     if args.h is not None:
         for x in args.h:
             if not np.isfinite(x):
@@ -208,7 +182,7 @@ def _table(sm, rows_max: int = 15) -> str:
               f"a in (0, {sm.a_max:g}]\n")
     theorem = sm.theorem_label or "no printed theorem"
     for curve in sm.curves:
-        out.write(f"\ndelay t_df = {curve.delay:g} s, t_db = {curve.delay_bwd:g} s\n")
+        out.write(f"\ndelay tau_f = {curve.delay:g} s, tau_b = {curve.delay_bwd:g} s\n")
         pts = curve.points
         ww = any(pt.wilson_ward is not None for pt in pts)
         out.write(f"{'h (m)':>8} {'V_prime':>8}  {'stable a (exact)':<30} {'theorem':>8} {'longwave':>8}"
@@ -346,26 +320,19 @@ def run(argv: Sequence[str] | None = None) -> int:
         ax = plot_stability_map(sm)
         with atomic_output(plot_path) as tmp:
             ax.figure.savefig(tmp, dpi=200, format=os.path.splitext(plot_path)[1][1:].lower())
-        print(f"{PROG}: figure written to {os.path.abspath(plot_path)}", file=sys.stderr if args.format != "table" else sys.stdout)
+        print(f"{PROG}: figure written to {os.path.abspath(plot_path)}", file=sys.stderr if args.format != "text" else sys.stdout)
     if not sm.certified:
         print(f"{PROG}: warning: some stable sets could not be certified (exit status 3)", file=sys.stderr)
-        return 3
+        return EXIT_UNCERTIFIED
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Console entry point; returns the exit code (2 for bad input, with one line on stderr)."""
-    try:
-        return run(argv)
-    except (ValueError, NotImplementedError) as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # e.g. piped into head: stop quietly
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 1
+    """Console entry point; returns the exit status (:mod:`stability.command`: 2 for bad input,
+    with one line on stderr; 3 when not every stable set is certified)."""
+    from .command import run_command
+
+    return run_command(PROG, run, argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -33,13 +33,12 @@ import sympy as sp
 
 from .arrangement import Arrangement, Platoon
 from .base import CarFollowingModel, ovm
+from .options import CONNECTIONS  # the connection levels: all HDVs; no, front or two-way connection
 from .symbols import p as p_sym
 from .symbols import tau_b, tau_f, tau_r
 
 __all__ = ["CONNECTIONS", "Term", "VehicleLaw", "PlatoonModel"]
 
-#: The connection levels: all HDVs, and no, front or two-way inter-platoon connection.
-CONNECTIONS = ("ovm", "none", "front", "twoway")
 Connection = Literal["ovm", "none", "front", "twoway"]
 DelayTarget = Literal["headway", "remote"]
 

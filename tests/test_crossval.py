@@ -11,6 +11,8 @@ import json
 
 import numpy as np
 import pytest
+
+from stability.command import version
 import scipy.linalg
 from reference import full_jacobian
 
@@ -125,5 +127,7 @@ def test_case_with_fixed_T_and_explicit_mode():
 
 def test_cli_json(capsys):
     assert main(["--quick", "--format", "json"]) == 0
-    rows = json.loads(capsys.readouterr().out)
+    out = json.loads(capsys.readouterr().out)
+    rows = out["rows"]
+    assert out["version"] == version()
     assert len(rows) == 8 and all(r["agrees"] for r in rows)

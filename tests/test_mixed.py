@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 import pytest
+
+from stability.command import version
 from reference import FullSystem, full_jacobian
 
 from simulate.mixed import main, mixed_autonomy_table, paper_arrangements
@@ -101,6 +103,8 @@ def test_table_rows_and_cli(capsys):
     assert r.growth_rate < 0 and r.critical_a is not None and r.critical_a < 0.6
     assert r.order_spread < 1e-8
     assert main(["--only", "all-CAV-N8", "--format", "json"]) == 0
-    (row,) = json.loads(capsys.readouterr().out)
+    out = json.loads(capsys.readouterr().out)
+    assert out["version"] == version()
+    (row,) = out["rows"]
     assert row["hdvs"] == 0 and row["critical_a"] < 0.6
     assert set(paper_arrangements()) >= {"segregated-N6-h30", "evenly-N8-k6"}

@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+
+from stability.command import version
 from reference import FullSystem
 
 from simulate import paper_scenarios, simulate
@@ -59,7 +61,9 @@ def test_reproduce_quick(tmp_path):
     names = {p.stem for p in done["figures"]}
     assert names == PAPER_FIGURES | {"ch3_f1", "stabplot1", "stabplot2", "stabplot3"}
     assert all(p.stat().st_size > 10_000 for p in done["figures"])
-    rows = json.loads((tmp_path / "summary.json").read_text())
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["version"] == version()
+    rows = summary["rows"]
     assert len(rows) == len(paper_scenarios())
     # the clearest cases agree with the linear prediction even in a short run
     by = {r["name"]: r for r in rows}

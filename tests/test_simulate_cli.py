@@ -107,7 +107,7 @@ def _main(argv, capsys):
         (["--L=-inf"], "argument --L: expected a finite number"),
         (["--save-interval", "inf"], "argument --save-interval: expected a finite number"),
         (["--delay-noise-hold", "nan"], "argument --delay-noise-hold: expected a number, got 'nan'"),
-        (["--ovf", "7,37,inf"], "argument --ovf: expected three finite numbers"),
+        (["--ovf", "7,37,inf"], "--ovf '7,37,inf': expected three finite numbers"),
         (["--N", "1000"], "arrangement '1000' has 1000 vehicles per cell, more than the 120 vehicles"),
         (["--vehicles", "12000", "--L", "264000", "--save-interval", "0.1"],
          r"about 10.7 GiB of memory \(4e\+04 stored frames .* limit of 4 GiB: use a coarser --save-interval.*--force"),
@@ -122,7 +122,7 @@ def _main(argv, capsys):
         (["--delay-noise-scale", "0.5"], "--delay-noise-scale has no effect without --delay-noise"),
         (["--delay-target", "remote", "--model", "twoway"], "--delay-target has no effect"),
         (["--N", "4", "--arrangement", "4,1"], "either --N or --arrangement"),
-        (["--a-max", "2", "--no-cap"], "--a-max has no effect with --no-cap"),
+        (["--acc-max", "2", "--no-cap"], "--acc-max has no effect with --no-cap"),
         (["--a-brake=-9", "--linear"], "--a-brake has no effect with --linear"),
         (["--plot-format", "pdf"], "--plot-format has no effect without --plot"),
         (["--plot", "x", "--plot-every", "0"], "--plot-every 0: expected an integer >= 1"),
@@ -138,7 +138,7 @@ def _main(argv, capsys):
 )
 def test_bad_values_are_refused_before_any_work(args, match, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    code, out, err = _main([*args, "--no-progress"], capsys)
+    code, out, err = _main([*args, "--quiet"], capsys)
     assert code == 2 and out == "", (code, out, err)
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("ringsim: error: "), err
@@ -261,3 +261,12 @@ def test_laws_without_a_usable_steady_state_are_refused(law, match, tmp_path):
         r = subprocess.run([sys.executable, "-m", *cmd], capture_output=True, text=True, timeout=120)
         assert r.returncode == 2 and re.search(match, r.stderr), r.stderr
         assert "Traceback" not in r.stderr and r.stderr.strip().count("\n") == 0
+
+
+def test_old_max_acceleration_flag_still_works_for_one_release(capsys):
+    from simulate.cli import build_parser, config_from_args
+
+    cfg = config_from_args(build_parser().parse_args(["--a-max", "2.5"]))
+    assert cfg.a_max == 2.5
+    assert "--a-max is deprecated" in capsys.readouterr().err
+    assert config_from_args(build_parser().parse_args(["--acc-max", "2.5"])).a_max == 2.5

@@ -1,0 +1,287 @@
+"""The parameter schema: names, flags, units, defaults, ranges and help text, defined once.
+
+Every command (``stabmap``, ``ringsim``, ``platoon-sweep``, ...) builds its options from
+:data:`OPTIONS`, the sweeps take their defaults from it, and :class:`simulate.RingConfig` its
+field defaults; a parameter is described in one place. The module is pure Python (no NumPy,
+no SymPy), so that a command's ``--help`` starts at once.
+
+Vocabulary (the same in every command):
+
+* delays are ``tau_f`` (forward), ``tau_b`` (backward), ``tau_r`` (reaction), in s;
+* ``a`` is the sensitivity (1/s); ``a_max`` the top of the sensitivity range of a stability
+  computation; ``acc_max`` the simulator's maximum acceleration ``a_m`` (m/s^2);
+* ``--ovf`` takes ``h_s h_f v_f`` as three numbers or as ``h_s,h_f,v_f``;
+* ``--format`` is ``text``, ``json`` (and ``csv`` where the result is a table);
+  ``--quiet`` silences the progress line.
+
+Examples
+--------
+>>> OPTIONS["delay"].help_text()
+'forward communication delay tau_f, s [0]'
+>>> OPTIONS["acc_max"].flag, OPTIONS["acc_max"].deprecated
+('--acc-max', ('--a-max',))
+>>> OPTIONS["p"].check(0.5)
+0.5
+>>> OPTIONS["p"].check(-1)
+Traceback (most recent call last):
+...
+ValueError: --p must be between 0 and 100, got -1
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["CONNECTIONS", "DELAY_TARGETS", "FORMATS", "Option", "OPTIONS", "add_option", "add_ovf",
+           "add_format", "add_quiet", "parse_ovf", "default"]
+
+#: Inter-platoon connections (``ovm``: every vehicle an HDV).
+CONNECTIONS = ("ovm", "none", "front", "twoway")
+#: What a communication delay applies to: the whole headway (the paper) or the remote position.
+DELAY_TARGETS = ("headway", "remote")
+#: The ``--format`` vocabulary of every command.
+FORMATS = ("text", "csv", "json")
+
+
+@dataclass(frozen=True)
+class Option:
+    """One parameter of the toolkit, as every command and sweep names and checks it.
+
+    Parameters
+    ----------
+    name : str
+        Python name (a keyword argument, a sweep dimension); the flag is ``--`` + ``name``
+        with ``-`` for ``_`` unless ``flag`` says otherwise.
+    help : str
+        What it is, in words (its symbol included).
+    units : str, optional
+        Units shown after the help (``"s"``, ``"1/s"``, ``"m"``); ``None`` for none.
+    default : object
+        The toolkit's default (the paper's value); a command may use another one (e.g.
+        ``ringsim``'s Section 4 setup), which its help then shows.
+    minimum, maximum : float, optional
+        Allowed range of a number (inclusive, unless ``exclusive``: a strict lower bound).
+    exclusive : bool
+        The minimum itself is refused.
+    choices : tuple of str, optional
+    flag : str, optional
+    deprecated : tuple of str
+        Old flags still accepted for one release (with a warning line on stderr).
+    """
+
+    name: str
+    help: str
+    units: str | None = None
+    default: Any = None
+    minimum: float | None = None
+    maximum: float | None = None
+    exclusive: bool = False
+    choices: tuple[str, ...] | None = None
+    flag: str = ""
+    deprecated: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.flag:
+            object.__setattr__(self, "flag", "--" + self.name.replace("_", "-"))
+
+    def help_text(self, default: Any = ...) -> str:
+        """``help, units [default]``: the option's line in every ``--help``."""
+        value = self.default if default is ... else default
+        text = self.help + (f", {self.units}" if self.units else "")
+        if value is None or value is False or value == []:
+            return text
+        if isinstance(value, (list, tuple)):
+            value = " ".join(map(_show, value))
+        return f"{text} [{_show(value)}]"
+
+    def check(self, value: Any, flag: str | None = None) -> Any:
+        """``value`` if it is in range, else ``ValueError`` naming the flag and the range."""
+        if value is None or isinstance(value, str):
+            return value
+        flag = flag or self.flag
+        lo, hi = self.minimum, self.maximum
+        ok = math.isfinite(value) and (lo is None or value > lo or (value == lo and not self.exclusive)) \
+            and (hi is None or value <= hi)
+        if ok:
+            return value
+        unit = f" {self.units}" if self.units and self.units != "1" else ""
+        if lo is not None and hi is not None and not self.exclusive:
+            expected = f"between {lo:g} and {hi:g}{unit}"
+        elif lo is not None and hi is not None:
+            expected = f"> {lo:g} and <= {hi:g}{unit}"
+        else:
+            expected = f"{'>' if self.exclusive else '>='} {lo:g}{unit}" if lo is not None else f"<= {hi:g}{unit}"
+        raise ValueError(f"{flag} must be {expected}, got {_show(value)}")
+
+
+def _show(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _options(*opts: Option) -> dict[str, Option]:
+    return {o.name: o for o in opts}
+
+
+#: The parameters shared by the commands and the sweeps, with the paper's defaults.
+OPTIONS: dict[str, Option] = _options(
+    # the model
+    Option("model", "inter-platoon connection; ovm = every vehicle an HDV", default="twoway",
+           choices=CONNECTIONS),
+    Option("N", "identical CAV platoons of size N", default=4, minimum=1),
+    Option("arrangement", "a repeating cell instead of --N, front to back: '6,1,1' (a platoon of 6, then "
+           "two HDVs), '6x15,1x30' (SIZExCOUNT; size 1 = HDV, '1c' = one connected CAV)"),
+    Option("p", "smoothing factor p of the two-way connection (the platoon behind)", default=0.3,
+           minimum=0.0, maximum=100.0),
+    Option("delay", "forward communication delay tau_f", "s", 0.0, minimum=0.0, maximum=60.0),
+    Option("delay_bwd", "backward communication delay tau_b (default: equal to the forward delay)", "s",
+           minimum=0.0, maximum=60.0),
+    Option("delay_target", "delay the whole headway (the paper) or only the remote vehicle's position",
+           default="headway", choices=DELAY_TARGETS),
+    Option("reaction_delay", "reaction time tau_r of every vehicle: the whole law acts on the delayed state",
+           "s", 0.0, minimum=0.0, maximum=60.0),
+    Option("delay_method", "exact (transcendental), Pade [K/K] (pade:K), or the paper's first-order Taylor",
+           default="exact"),
+    Option("base", "base car-following law of every vehicle: the OVM, the full velocity difference model, "
+           "the intelligent driver model, or a model file (.toml or .py; see docs/own-model.md)",
+           default="ovm"),
+    Option("base_param", "a parameter of the base law, e.g. T=1.2 or lambda_dv=0.3 (repeatable)"),
+    Option("ovf", "cosine optimal velocity function of the OVM/FVDM: h_s, h_f (m), v_f (m/s), as "
+           "'7 37 20' or '7,37,20'", default=(7.0, 37.0, 20.0)),
+    # the stability computation
+    Option("h", "equilibrium headway", "m", 22.0, minimum=0.0, exclusive=True),
+    Option("a", "sensitivity a", "1/s", 0.6, minimum=0.0, exclusive=True),
+    Option("a_max", "upper end of the sensitivity range", "1/s", 5.0, minimum=0.0, maximum=1e6,
+           exclusive=True),
+    Option("ring_vehicles", "a finite ring of M vehicles (its discrete Fourier modes)", minimum=1),
+    Option("theta_points", "continuum: mode angles in (0, pi]", default=64, minimum=2),
+    # the simulation (the paper's Section 4)
+    Option("vehicles", "vehicles on the ring", default=120, minimum=1),
+    Option("L", "ring length", "m", 2640.0, minimum=0.0, exclusive=True),
+    Option("T", "duration", "s", 4000.0, minimum=0.0, exclusive=True),
+    Option("dt", "time step", "s", 0.1, minimum=0.0, exclusive=True),
+    Option("seed", "seed of the initial perturbation and the delay noise", default=0),
+    Option("acc_max", "maximum acceleration a_m", "m/s^2", 3.0, minimum=0.0, exclusive=True,
+           deprecated=("--a-max",)),
+    Option("a_brake", "emergency braking a_b", "m/s^2", -8.0),
+    Option("tau_safe", "safety time headway of h_m", "s", 4.0, minimum=0.0),
+    Option("vehicle_length", "vehicle length l", "m", 5.0, minimum=0.0, flag="--length"),
+)
+
+
+def default(name: str) -> Any:
+    """The toolkit's default of parameter ``name`` (:data:`OPTIONS`).
+
+    Examples
+    --------
+    >>> default("a_max"), default("theta_points")
+    (5.0, 64)
+    """
+    return OPTIONS[name].default
+
+
+class _DeprecatedFlag(argparse.Action):
+    """Stores like the new flag and says once, on stderr, which flag replaces the old one."""
+
+    def __init__(self, option_strings, dest, new_flag: str = "", inner: type[argparse.Action] | None = None,
+                 **kw):
+        self.new_flag = new_flag
+        self.inner = inner or argparse._StoreAction
+        super().__init__(option_strings, dest, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{parser.prog}: warning: {option_string} is deprecated and will be removed in the next "
+              f"release; use {self.new_flag}", file=sys.stderr)
+        setattr(namespace, self.dest, self.const if self.nargs == 0 else values)
+
+
+def add_option(group: Any, name: str, *, default: Any = ..., shown_default: Any = ..., **kw: Any) -> argparse.Action:
+    """Add parameter ``name`` of :data:`OPTIONS` to an ``argparse`` parser or group.
+
+    ``default`` is the value argparse stores when the flag is absent (the schema's default
+    unless given; ``None`` lets a command see whether the flag was given); ``shown_default``
+    the one the help shows (the schema's default unless given). Other keyword arguments go to
+    ``add_argument`` (``type``, ``nargs``, ``metavar``, ...); ``choices`` and ``help`` come
+    from the schema unless given. The option's deprecated flags are added as hidden aliases.
+    """
+    opt = OPTIONS[name]
+    stored = opt.default if default is ... else default
+    shown = (opt.default if default is ... else default) if shown_default is ... else shown_default
+    kw.setdefault("help", opt.help_text(shown))
+    if opt.choices is not None and "choices" not in kw and kw.get("action") is None:
+        kw["choices"] = opt.choices
+    action = group.add_argument(opt.flag, dest=name, default=stored, **kw)
+    for old in opt.deprecated:
+        extra = {k: kw[k] for k in ("type", "nargs", "metavar", "choices") if k in kw}
+        group.add_argument(old, dest=name, action=_DeprecatedFlag, new_flag=opt.flag,
+                           help=argparse.SUPPRESS, **extra)
+    return action
+
+
+def parse_ovf(tokens: Any, flag: str = "--ovf") -> tuple[float, float, float]:
+    """``h_s, h_f, v_f`` from ``--ovf`` tokens: ``['7', '37', '20']`` or ``['7,37,20']``.
+
+    Examples
+    --------
+    >>> parse_ovf(["7,37,20"]) == parse_ovf(["7", "37", "20"]) == (7.0, 37.0, 20.0)
+    True
+    >>> parse_ovf(["7", "37"])
+    Traceback (most recent call last):
+    ...
+    ValueError: --ovf '7 37': expected three numbers h_s h_f v_f, e.g. 7 37 20 or 7,37,20
+    """
+    tokens = [tokens] if isinstance(tokens, str) else list(tokens)
+    parts = [t for tok in tokens for t in tok.replace(" ", ",").split(",") if t]
+    try:
+        vals = tuple(float(t) for t in parts)
+    except ValueError:
+        vals = ()
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        which = "finite numbers" if len(vals) == 3 else "numbers"
+        raise ValueError(f"{flag} {' '.join(tokens)!r}: expected three {which} h_s h_f v_f, "
+                         "e.g. 7 37 20 or 7,37,20")
+    return vals  # type: ignore[return-value]
+
+
+class _OvfAction(argparse.Action):
+    def __call__(self, parser, namespace, values, option_string=None):
+        try:
+            setattr(namespace, self.dest, parse_ovf(values, option_string or "--ovf"))
+        except ValueError as exc:
+            parser.error(str(exc))
+
+
+def add_ovf(group: Any, **kw: Any) -> argparse.Action:
+    """``--ovf HS HF VF`` (or ``HS,HF,VF``), stored as a tuple of three floats or ``None``."""
+    return add_option(group, "ovf", default=None, shown_default=kw.pop("shown_default", "7 37 20"),
+                      nargs="+", metavar="HS HF VF", action=_OvfAction, **kw)
+
+
+class _FormatAction(argparse.Action):
+    """``--format``; the old spelling ``table`` (of ``stabmap``) still means ``text``."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if values == "table":
+            print(f"{parser.prog}: warning: --format table is deprecated and will be removed in the next "
+                  "release; use --format text", file=sys.stderr)
+            values = "text"
+        setattr(namespace, self.dest, values)
+
+
+def add_format(group: Any, formats: tuple[str, ...] = ("text", "json"), legacy_table: bool = False) -> argparse.Action:
+    """``--format {text,csv,json}`` (a subset of :data:`FORMATS`), default ``text``."""
+    choices = tuple(f for f in FORMATS if f in formats)
+    return group.add_argument("--format", choices=choices + (("table",) if legacy_table else ()),
+                              default="text", action=_FormatAction, metavar="{" + ",".join(choices) + "}",
+                              help="output format [text]")
+
+
+def add_quiet(group: Any, legacy_no_progress: bool = False) -> None:
+    """``--quiet``: no progress line on stderr (``--no-progress``: its old name in ``ringsim``)."""
+    group.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    if legacy_no_progress:
+        group.add_argument("--no-progress", dest="quiet", action=_DeprecatedFlag, nargs=0, new_flag="--quiet",
+                           const=True, help=argparse.SUPPRESS)
