@@ -33,7 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from stability.base import CarFollowingModel, ovm
-from stability.model_parameters import MODEL_PARAMETERS, PlatoonSweepTask, explicit_parameters
+from stability.model_parameters import MODEL_PARAMETERS, PlatoonSweepTask, explicit_parameters, schema_parameter
 from stability.sweeps import Grid, Parameter, SweepRun, Variable, run_sweep
 
 from .config import DelayNoise, Perturbation, RingConfig
@@ -54,17 +54,18 @@ _PARAMETERS: dict[str, Parameter] = {
     **MODEL_PARAMETERS,
     "N": replace(MODEL_PARAMETERS["N"], default=5),  # the ringsim defaults
     "connection": replace(MODEL_PARAMETERS["connection"], default="none"),
-    "a": _p("a", float, 0.6, "1/s", "sensitivity", minimum=0, exclusive=True),
+    "a": schema_parameter("a", float, minimum=0, exclusive=True),
     "h": _p("h", float, 22.0, "m", "equilibrium headway (L = h * vehicles)", minimum=0, exclusive=True),
     "L": _p("L", float, None, "m", "ring length", minimum=0, exclusive=True, none="h * vehicles"),
-    "vehicles": _p("vehicles", int, 120, "1", "vehicles on the ring", minimum=1),
-    "T": _p("T", float, 4000.0, "s", "duration", minimum=0, exclusive=True),
-    "dt": _p("dt", float, 0.1, "s", "time step", minimum=0, exclusive=True),
-    "seed": _p("seed", int, 0, "1", "seed of the initial perturbation and the delay noise", minimum=0),
-    "a_max": _p("a_max", float, 3.0, "m/s^2", "maximum acceleration a_m", minimum=0, exclusive=True),
-    "a_brake": _p("a_brake", float, -8.0, "m/s^2", "emergency braking deceleration a_b"),
-    "tau_safe": _p("tau_safe", float, 4.0, "s", "safety time headway of h_m", minimum=0, exclusive=True),
-    "vehicle_length": _p("vehicle_length", float, 5.0, "m", "vehicle length l", minimum=0, exclusive=True),
+    "vehicles": schema_parameter("vehicles", int, minimum=1),
+    "T": schema_parameter("T", float, minimum=0, exclusive=True),
+    "dt": schema_parameter("dt", float, minimum=0, exclusive=True),
+    "seed": schema_parameter("seed", int, minimum=0),
+    # the Dataset keeps RingConfig's name; the command's flag is --acc-max
+    "a_max": schema_parameter("acc_max", float, "a_max", minimum=0, exclusive=True),
+    "a_brake": schema_parameter("a_brake", float),
+    "tau_safe": schema_parameter("tau_safe", float, minimum=0, exclusive=True),
+    "vehicle_length": schema_parameter("vehicle_length", float, minimum=0, exclusive=True),
     "cap_acceleration": _p("cap_acceleration", bool, True, None, "maximum-acceleration cap",
                            sweepable=False),
     "emergency_braking": _p("emergency_braking", bool, True, None, "emergency braking", sweepable=False),

@@ -27,7 +27,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from stability.command import ignore_further_interrupts
+from stability.command import CommandParser, ignore_further_interrupts
+from stability.options import add_deprecated_alias, add_option, add_ovf, add_quiet
 from stability.sweeps import MissingExtraError, caused_by_interrupt
 
 if TYPE_CHECKING:
@@ -38,13 +39,6 @@ __all__ = ["main", "build_parser", "grid_from_args"]
 PROG = "platoon-sweep"
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (the full usage stays in --help)."""
-
-    def error(self, message):  # noqa: D102
-        self.exit(2, f"{PROG}: error: {message} (see {self.prog} --help)\n")
-
-
 # option, parameter, kind, help; the kind is float, int, str, or "spec" (arrangements)
 _Row = tuple[str, str, Any, str]
 _MODEL: list[_Row] = [
@@ -52,8 +46,8 @@ _MODEL: list[_Row] = [
     ("--arrangement", "arrangement", "spec", "cell(s) of platoons instead of --N, front to back "
      "('6,1,1': a platoon of 6 then two HDVs; 'SIZExCOUNT' repeats); several separated by spaces or ';'"),
     ("--p", "p", float, "smoothing factor p of the two-way connection"),
-    ("--delay", "delay", float, "forward communication delay t_df, s"),
-    ("--delay-bwd", "delay_bwd", float, "backward delay t_db, s"),
+    ("--delay", "delay", float, "forward communication delay tau_f, s"),
+    ("--delay-bwd", "delay_bwd", float, "backward delay tau_b, s"),
     ("--reaction-delay", "reaction_delay", float, "reaction time of every vehicle, s"),
 ]
 _STABILITY: list[_Row] = [
@@ -78,10 +72,10 @@ _SIMULATE: list[_Row] = [
     ("--perturbation", "perturbation", float, "position perturbation amplitude, m"),
     ("--speed-perturbation", "speed_perturbation", float, "speed perturbation amplitude, m/s"),
     ("--mode", "mode", int, "perturb along Fourier mode K instead of at random"),
-    ("--delay-noise", "delay_noise", str, "random part r_d of t_d = t0 + r_d: none, uniform, exponential"),
+    ("--delay-noise", "delay_noise", str, "random part r_d of tau = tau_0 + r_d: none, uniform, exponential"),
     ("--delay-noise-scale", "delay_noise_scale", float, "scale of r_d, s"),
     ("--delay-noise-hold", "delay_noise_hold", float, "seconds a draw is held (0: every step, inf: once)"),
-    ("--a-max", "a_max", float, "maximum acceleration a_m, m/s^2"),
+    ("--acc-max", "a_max", float, "maximum acceleration a_m, m/s^2"),
     ("--a-brake", "a_brake", float, "emergency braking a_b, m/s^2 (negative: write --a-brake=-9,-8)"),
     ("--tau-safe", "tau_safe", float, "safety time headway of h_m, s"),
     ("--length", "vehicle_length", float, "vehicle length l, m"),
@@ -114,7 +108,7 @@ def _add_common(sp: argparse.ArgumentParser) -> None:
                    help="points per chunk [about four chunks per worker, at most 500 runs or 4 "
                         "stability points]")
     g.add_argument("--fresh", action="store_true", help="discard the stored chunks of this sweep first")
-    g.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    add_quiet(g)
 
 
 def _add_axes(sp: argparse.ArgumentParser, table, task_cls, title: str) -> None:
@@ -134,9 +128,7 @@ def _add_base(g) -> None:
                         "model, the intelligent driver model, or a .toml/.py model file [ovm]")
     g.add_argument("--base-param", action="append", default=[], metavar="NAME=VALUE",
                    help="a parameter of the base law, e.g. T=1.2 (repeatable)")
-    g.add_argument("--ovf", nargs="+", default=None, metavar="OVF",
-                   help="cosine optimal velocity function of the OVM/FVDM, h_s, h_f (m), v_f (m/s): "
-                        "'7 37 20' or '7,37,20' [7 37 20]")
+    add_ovf(g)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -145,13 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .sweep import SimulationTask
 
-    ap = _Parser(prog=PROG, description="Parameter sweeps of the stability engine or the ring-road "
+    ap = CommandParser(prog=PROG, description="Parameter sweeps of the stability engine or the ring-road "
                  "simulator, resumable, on local processes or a Dask cluster; results as NetCDF "
                  "(xarray.Dataset, one dimension per swept parameter).",
                  epilog="Examples: platoon-sweep simulate --model none,twoway --N 4 --delay 0,0.8 "
                         "--seed 0:249 --vehicles 40 --T 60 --out sim.nc;  platoon-sweep stability "
                         "--model twoway --N 2,4,6 --delay 0:1.6:5 --h 22 --ring-vehicles 120 --out stab.nc")
-    subs = ap.add_subparsers(dest="command", metavar="{stability,simulate}", parser_class=_Parser)
+    subs = ap.add_subparsers(dest="command", metavar="{stability,simulate}", parser_class=CommandParser)
     subs.required = True
     st = subs.add_parser("stability", help="exact stability (stable, growth rate, critical a) at each point",
                          description="The stability engine at every point of the grid: stable intervals of a "
@@ -160,8 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     g = st.add_argument_group("fixed")
     g.add_argument("--delay-target", choices=["headway", "remote"], default=None,
                    help="delay the whole headway (the paper) or only the remote vehicle's position [headway]")
-    g.add_argument("--a-max", type=float, default=5.0, help="upper end of the sensitivity range, 1/s [5]")
-    g.add_argument("--theta-points", type=int, default=64, help="continuum: mode angles in (0, pi] [64]")
+    add_option(g, "a_max", type=float)
+    add_option(g, "theta_points", type=int)
     g.add_argument("--no-growth-rate", action="store_true",
                    help="skip the rightmost roots (the costly part with delays)")
     _add_base(g)
@@ -171,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
                          description="A ring-road run at every point of the grid (ringsim's defaults), "
                                      "summarized by its metrics. The seed of a point is its --seed value.")
     _add_axes(si, _SIMULATE, SimulationTask, "grid")
+    add_deprecated_alias(si, "--a-max", "--acc-max", _dest("a_max"), nargs="+", metavar="X")
     g = si.add_argument_group("fixed")
     g.add_argument("--delay-target", choices=["headway", "remote"], default=None,
                    help="delay the whole headway (the paper) or the remote vehicle only [headway]")
@@ -191,17 +184,7 @@ def _base(args):
     from stability import CosineOVF
     from stability.models import resolve_base
 
-    ovf = None
-    if args.ovf is not None:
-        parts = [t for tok in args.ovf for t in tok.replace(" ", "").split(",") if t]
-        try:
-            vals = [float(t) for t in parts]
-        except ValueError:
-            vals = []
-        if len(vals) != 3:
-            raise ValueError(f"--ovf {' '.join(args.ovf)!r}: expected three numbers h_s h_f v_f, e.g. 7 37 20")
-        ovf = CosineOVF(*vals)
-    return resolve_base(args.base, args.base_param, ovf)
+    return resolve_base(args.base, args.base_param, None if args.ovf is None else CosineOVF(*args.ovf))
 
 
 def grid_from_args(args: argparse.Namespace) -> dict[str, Any]:

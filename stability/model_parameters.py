@@ -34,29 +34,45 @@ from typing import Any, ClassVar, TypeVar
 
 from .arrangement import Arrangement, parse_arrangement
 from .base import CarFollowingModel, ovm
-from .platoon import CONNECTIONS, PlatoonModel
+from .options import OPTIONS
+from .platoon import PlatoonModel
 from .sweeps.grid import Axis, Grid, Parameter
 from .sweeps.task import SweepTask
 from .symbols import p as p_sym, tau_b, tau_f
 
-__all__ = ["MODEL_PARAMETERS", "MODEL_KEYS", "model_key", "build_model", "build_cell",
+__all__ = ["schema_parameter", "MODEL_PARAMETERS", "MODEL_KEYS", "model_key", "build_model", "build_cell",
            "grid_cells", "canonical_arrangements", "cell_defaults", "unused_model_options",
            "explicit_parameters", "check_model_effects", "PlatoonSweepTask"]
+
+def schema_parameter(option: str, kind: type, name: str | None = None, **kw: Any) -> Parameter:
+    """A sweep :class:`~stability.sweeps.Parameter` for parameter ``option`` of the schema
+    (:data:`stability.options.OPTIONS`): its default, units and long name come from there (the
+    same as every command's); ``name`` renames it in the grid, ``kw`` sets the rest (range,
+    ``sweepable``, ``none``) or overrides.
+
+    Examples
+    --------
+    >>> schema_parameter("delay", float, minimum=0)
+    Parameter(name='delay', kind=<class 'float'>, default=0.0, units='s', long_name='forward communication delay tau_f', sweepable=True, minimum=0, exclusive=False, choices=None, finite=True, none=None)
+    """
+    opt = OPTIONS[option]
+    units = opt.units if opt.units is not None or kind is str or kind is bool else "1"
+    fields = {"default": opt.default, "units": units, "long_name": opt.long_name, "choices": opt.choices}
+    fields.update(kw)
+    return Parameter(name or option, kind, **fields)
+
 
 #: Parameters of the platoon model, shared by the stability and the simulation sweeps.
 MODEL_PARAMETERS: dict[str, Parameter] = {
     p.name: p for p in [
-        Parameter("N", int, 4, "1", "platoon size (identical CAV platoons)", minimum=1),
-        Parameter("arrangement", str, None, None, "cell of platoons, front to back (1 = HDV)",
-                  none="uniform platoons of N"),
-        Parameter("connection", str, "twoway", None, "inter-platoon connection", choices=CONNECTIONS),
-        Parameter("p", float, 0.3, "1", "smoothing factor of the two-way connection", minimum=0),
-        Parameter("delay", float, 0.0, "s", "forward communication delay t_df", minimum=0),
-        Parameter("delay_bwd", float, None, "s", "backward communication delay t_db", minimum=0,
-                  none="same as delay"),
-        Parameter("delay_target", str, "headway", None, "what a delay applies to", sweepable=False,
-                  choices=("headway", "remote")),
-        Parameter("reaction_delay", float, 0.0, "s", "reaction time of every vehicle", minimum=0),
+        schema_parameter("N", int, minimum=1),
+        schema_parameter("arrangement", str, none="uniform platoons of N"),
+        schema_parameter("model", str, "connection"),
+        schema_parameter("p", float, minimum=0),
+        schema_parameter("delay", float, minimum=0),
+        schema_parameter("delay_bwd", float, minimum=0, none="same as delay"),
+        schema_parameter("delay_target", str, sweepable=False),
+        schema_parameter("reaction_delay", float, minimum=0),
     ]
 }
 

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from typing import Any
 
 __all__ = ["CONNECTIONS", "DELAY_TARGETS", "FORMATS", "Option", "OPTIONS", "add_option", "add_ovf",
-           "add_format", "add_quiet", "parse_ovf", "default"]
+           "add_format", "add_quiet", "add_deprecated_alias", "parse_ovf", "default"]
 
 #: Inter-platoon connections (``ovm``: every vehicle an HDV).
 CONNECTIONS = ("ovm", "none", "front", "twoway")
@@ -71,6 +71,8 @@ class Option:
     flag : str, optional
     deprecated : tuple of str
         Old flags still accepted for one release (with a warning line on stderr).
+    long_name : str, optional
+        Short name for data files (a NetCDF ``long_name``); ``help`` when not given.
     """
 
     name: str
@@ -83,10 +85,13 @@ class Option:
     choices: tuple[str, ...] | None = None
     flag: str = ""
     deprecated: tuple[str, ...] = ()
+    long_name: str = ""
 
     def __post_init__(self) -> None:
         if not self.flag:
             object.__setattr__(self, "flag", "--" + self.name.replace("_", "-"))
+        if not self.long_name:
+            object.__setattr__(self, "long_name", self.help)
 
     def help_text(self, default: Any = ...) -> str:
         """``help, units [default]``: the option's line in every ``--help``."""
@@ -130,21 +135,23 @@ def _options(*opts: Option) -> dict[str, Option]:
 OPTIONS: dict[str, Option] = _options(
     # the model
     Option("model", "inter-platoon connection; ovm = every vehicle an HDV", default="twoway",
-           choices=CONNECTIONS),
-    Option("N", "identical CAV platoons of size N", default=4, minimum=1),
+           choices=CONNECTIONS, long_name="inter-platoon connection"),
+    Option("N", "identical CAV platoons of size N", default=4, minimum=1,
+           long_name="platoon size (identical CAV platoons)"),
     Option("arrangement", "a repeating cell instead of --N, front to back: '6,1,1' (a platoon of 6, then "
-           "two HDVs), '6x15,1x30' (SIZExCOUNT; size 1 = HDV, '1c' = one connected CAV)"),
+           "two HDVs), '6x15,1x30' (SIZExCOUNT; size 1 = HDV, '1c' = one connected CAV)",
+           long_name="cell of platoons, front to back (1 = HDV)"),
     Option("p", "smoothing factor p of the two-way connection (the platoon behind)", default=0.3,
-           minimum=0.0, maximum=100.0),
+           minimum=0.0, maximum=100.0, long_name="smoothing factor of the two-way connection"),
     Option("delay", "forward communication delay tau_f", "s", 0.0, minimum=0.0, maximum=60.0),
     Option("delay_bwd", "backward communication delay tau_b (default: equal to the forward delay)", "s",
-           minimum=0.0, maximum=60.0),
+           minimum=0.0, maximum=60.0, long_name="backward communication delay tau_b"),
     Option("delay_target", "delay the whole headway (the paper) or only the remote vehicle's position",
-           default="headway", choices=DELAY_TARGETS),
+           default="headway", choices=DELAY_TARGETS, long_name="what a delay applies to"),
     Option("reaction_delay", "reaction time tau_r of every vehicle: the whole law acts on the delayed state",
-           "s", 0.0, minimum=0.0, maximum=60.0),
+           "s", 0.0, minimum=0.0, maximum=60.0, long_name="reaction time of every vehicle"),
     Option("delay_method", "exact (transcendental), Pade [K/K] (pade:K), or the paper's first-order Taylor",
-           default="exact"),
+           default="exact", long_name="delay treatment (exact, pade:K, taylor)"),
     Option("base", "base car-following law of every vehicle: the OVM, the full velocity difference model, "
            "the intelligent driver model, or a model file (.toml or .py; see docs/own-model.md)",
            default="ovm"),
@@ -153,10 +160,11 @@ OPTIONS: dict[str, Option] = _options(
            "'7 37 20' or '7,37,20'", default=(7.0, 37.0, 20.0)),
     # the stability computation
     Option("h", "equilibrium headway", "m", 22.0, minimum=0.0, exclusive=True),
-    Option("a", "sensitivity a", "1/s", 0.6, minimum=0.0, exclusive=True),
+    Option("a", "sensitivity a", "1/s", 0.6, minimum=0.0, exclusive=True, long_name="sensitivity"),
     Option("a_max", "upper end of the sensitivity range", "1/s", 5.0, minimum=0.0, maximum=1e6,
            exclusive=True),
-    Option("ring_vehicles", "a finite ring of M vehicles (its discrete Fourier modes)", minimum=1),
+    Option("ring_vehicles", "a finite ring of M vehicles (its discrete Fourier modes)", minimum=1,
+           long_name="vehicles on a finite ring"),
     Option("theta_points", "continuum: mode angles in (0, pi]", default=64, minimum=2),
     # the simulation (the paper's Section 4)
     Option("vehicles", "vehicles on the ring", default=120, minimum=1),
@@ -166,7 +174,7 @@ OPTIONS: dict[str, Option] = _options(
     Option("seed", "seed of the initial perturbation and the delay noise", default=0),
     Option("acc_max", "maximum acceleration a_m", "m/s^2", 3.0, minimum=0.0, exclusive=True,
            deprecated=("--a-max",)),
-    Option("a_brake", "emergency braking a_b", "m/s^2", -8.0),
+    Option("a_brake", "emergency braking a_b", "m/s^2", -8.0, long_name="emergency braking deceleration a_b"),
     Option("tau_safe", "safety time headway of h_m", "s", 4.0, minimum=0.0),
     Option("vehicle_length", "vehicle length l", "m", 5.0, minimum=0.0, flag="--length"),
 )
@@ -215,10 +223,15 @@ def add_option(group: Any, name: str, *, default: Any = ..., shown_default: Any 
         kw["choices"] = opt.choices
     action = group.add_argument(opt.flag, dest=name, default=stored, **kw)
     for old in opt.deprecated:
-        extra = {k: kw[k] for k in ("type", "nargs", "metavar", "choices") if k in kw}
-        group.add_argument(old, dest=name, action=_DeprecatedFlag, new_flag=opt.flag,
-                           help=argparse.SUPPRESS, **extra)
+        add_deprecated_alias(group, old, opt.flag, name,
+                             **{k: kw[k] for k in ("type", "nargs", "metavar", "choices") if k in kw})
     return action
+
+
+def add_deprecated_alias(group: Any, old: str, new: str, dest: str, **kw: Any) -> argparse.Action:
+    """Accept ``old`` like ``new`` for one more release: hidden from ``--help``, a warning line on
+    stderr when used. ``kw`` (``nargs``, ``type``, ...) as for ``new``."""
+    return group.add_argument(old, dest=dest, action=_DeprecatedFlag, new_flag=new, help=argparse.SUPPRESS, **kw)
 
 
 def parse_ovf(tokens: Any, flag: str = "--ovf") -> tuple[float, float, float]:

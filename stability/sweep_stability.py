@@ -33,7 +33,7 @@ from .base import CarFollowingModel, ovm
 from .delays import DelayMethod
 from .linear import LinearRing
 from .maps import StabilityPoint, continuum_modes, stability_map
-from .model_parameters import MODEL_PARAMETERS, PlatoonSweepTask, grid_cells, model_key
+from .model_parameters import MODEL_PARAMETERS, PlatoonSweepTask, grid_cells, model_key, schema_parameter
 from .platoon import PlatoonModel
 from .roots import rightmost_root, ring_modes
 from .sweeps import Grid, Parameter, SweepRun, Variable, run_sweep
@@ -42,16 +42,14 @@ __all__ = ["StabilityTask", "stability_sweep"]
 
 _PARAMETERS: dict[str, Parameter] = {
     **MODEL_PARAMETERS,
-    "h": Parameter("h", float, 22.0, "m", "equilibrium headway", minimum=0, exclusive=True),
-    "a": Parameter("a", float, None, "1/s", "sensitivity", minimum=0, exclusive=True,
-                   none="not given (intervals only)"),
-    "ring_vehicles": Parameter("ring_vehicles", int, None, "1", "vehicles on a finite ring", minimum=1,
-                               none="continuum (infinitely long road)"),
-    "a_max": Parameter("a_max", float, 5.0, "1/s", "upper end of the sensitivity range",
-                       sweepable=False, minimum=0, exclusive=True),
-    "method": Parameter("method", str, "exact", None, "delay treatment (exact, pade:K, taylor)"),
-    "theta_points": Parameter("theta_points", int, 64, "1", "continuum: mode angles in (0, pi]",
-                              sweepable=False, minimum=2),
+    "h": schema_parameter("h", float, minimum=0, exclusive=True),
+    "a": schema_parameter("a", float, default=None, minimum=0, exclusive=True,
+                          none="not given (intervals only)"),
+    "ring_vehicles": schema_parameter("ring_vehicles", int, minimum=1,
+                                      none="continuum (infinitely long road)"),
+    "a_max": schema_parameter("a_max", float, sweepable=False, minimum=0, exclusive=True),
+    "method": schema_parameter("delay_method", str, "method"),
+    "theta_points": schema_parameter("theta_points", int, sweepable=False, minimum=2),
 }
 
 

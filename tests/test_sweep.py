@@ -195,7 +195,7 @@ def test_dataset_layout_units_and_attributes(tmp_path):
     ds = xr.load_dataset(out, engine="h5netcdf")
     assert ds.identical(run.dataset)
     assert list(ds.sizes) == ["connection", "delay", "interval"]
-    assert ds["delay"].attrs == {"long_name": "forward communication delay t_df", "units": "s"}
+    assert ds["delay"].attrs == {"long_name": "forward communication delay tau_f", "units": "s"}
     assert ds["critical_a"].attrs["units"] == "1/s" and "long_name" in ds["stable"].attrs
     assert ds["stable"].dtype == bool and ds["n_intervals"].dtype == np.int64
     a = ds.attrs

@@ -335,7 +335,7 @@ def test_ctrl_c_from_a_terminal_leaves_one_line_and_no_stray_exception(tmp_path)
     (["--model", "none", "--p", "0.5"], "--p: no effect at any point of the sweep"),
     (["--model", "ovm", "--N", "1", "--delay", "0.3"], "--delay: no effect at any point"),
     (["--model", "twoway", "--delay-noise-scale", "0.3"], "--delay-noise-scale: no effect without random delays"),
-    (["--no-cap", "--a-max", "2"], "--a-max: no effect with cap_acceleration off"),
+    (["--no-cap", "--acc-max", "2"], "--acc-max: no effect with cap_acceleration off"),
     (["--linear", "--a-brake=-9"], "--a-brake: no effect with emergency_braking off"),
     (["--perturbation", "10", "--seed", "0:20"], r"overlapping vehicles in the initial state: .* \(at seed=\d+\)"),
     (["--T", "1e9"], r"vehicle-steps .* above the limit of 1e\+10"),
@@ -379,3 +379,12 @@ def test_chunks_are_split_into_batches_that_fit_in_memory(monkeypatch):
     assert sweep._batches([task.config(p) for p in g.points(range(6))], 1) != []
     for name in whole:
         assert np.array_equal(whole[name], split[name], equal_nan=True), name
+
+
+def test_old_max_acceleration_flag_of_the_sweep_still_works(capsys):
+    from simulate.sweep_cli import build_parser, grid_from_args
+
+    old = grid_from_args(build_parser().parse_args(["simulate", "--a-max", "2,2.5"]))
+    assert "--a-max is deprecated" in capsys.readouterr().err
+    assert old == grid_from_args(build_parser().parse_args(["simulate", "--acc-max", "2,2.5"]))
+    assert old["a_max"] == [2.0, 2.5]
