@@ -40,9 +40,21 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
-    from .config import DelayNoise, Perturbation, RingConfig
-    from .metrics import (Summary, headway_spread, ring_headways, settling_time, speed_envelope,
-                          summary_table)
-    from .result import SimulationResult, load_npz
-    from .ring import grid, simulate, simulate_ensemble
-    from .scenarios import Scenario, evenly_mixed, paper_scenarios, scenario, segregated
+    from .config import DelayNoise as DelayNoise, Perturbation as Perturbation, RingConfig as RingConfig
+    from .metrics import (
+        Summary as Summary,
+        headway_spread as headway_spread,
+        ring_headways as ring_headways,
+        settling_time as settling_time,
+        speed_envelope as speed_envelope,
+        summary_table as summary_table,
+    )
+    from .result import SimulationResult as SimulationResult, load_npz as load_npz
+    from .ring import grid as grid, simulate as simulate, simulate_ensemble as simulate_ensemble
+    from .scenarios import (
+        Scenario as Scenario,
+        evenly_mixed as evenly_mixed,
+        paper_scenarios as paper_scenarios,
+        scenario as scenario,
+        segregated as segregated,
+    )

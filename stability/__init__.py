@@ -76,19 +76,42 @@ sys.modules[__name__].__class__ = _Package
 
 
 if TYPE_CHECKING:  # the names as static analysers and IDEs see them
-    from .arrangement import Arrangement, Platoon, parse_arrangement
-    from .base import CarFollowingModel, ovm
-    from .criteria import LongWaveCriterion, printed_criterion, theorem1, theorem2, wilson_ward
-    from .delays import DelayMethod
-    from .equilibrium import Equilibrium, equilibrium
-    from .linear import Couplings, DelaySystem, LinearRing
-    from .maps import StabilityMap, stability_map
-    from .models import fvdm, idm, load_model, model_from_expression, validate_law
-    from .neutral import NeutralSolver, StableSet
-    from .options import CONNECTIONS, OPTIONS
-    from .ovf import CosineOVF, OptimalVelocity, TanhOVF
-    from .platoon import PlatoonModel, Term, VehicleLaw
-    from .roots import mode_roots, rightmost_root, ring_modes
-    from .state_space import pade_realization, ring_state_space, string_state_space
-    from .string_stability import (OpenString, PeakGain, head_to_tail_response, head_to_tail_transfer,
-                                   leader_response, leader_transfer, peak_gain)
+    from .arrangement import Arrangement as Arrangement, Platoon as Platoon, parse_arrangement as parse_arrangement
+    from .base import CarFollowingModel as CarFollowingModel, ovm as ovm
+    from .criteria import (
+        LongWaveCriterion as LongWaveCriterion,
+        printed_criterion as printed_criterion,
+        theorem1 as theorem1,
+        theorem2 as theorem2,
+        wilson_ward as wilson_ward,
+    )
+    from .delays import DelayMethod as DelayMethod
+    from .equilibrium import Equilibrium as Equilibrium, equilibrium as equilibrium
+    from .linear import Couplings as Couplings, DelaySystem as DelaySystem, LinearRing as LinearRing
+    from .maps import StabilityMap as StabilityMap, stability_map as stability_map
+    from .models import (
+        fvdm as fvdm,
+        idm as idm,
+        load_model as load_model,
+        model_from_expression as model_from_expression,
+        validate_law as validate_law,
+    )
+    from .neutral import NeutralSolver as NeutralSolver, StableSet as StableSet
+    from .options import CONNECTIONS as CONNECTIONS, OPTIONS as OPTIONS
+    from .ovf import CosineOVF as CosineOVF, OptimalVelocity as OptimalVelocity, TanhOVF as TanhOVF
+    from .platoon import PlatoonModel as PlatoonModel, Term as Term, VehicleLaw as VehicleLaw
+    from .roots import mode_roots as mode_roots, rightmost_root as rightmost_root, ring_modes as ring_modes
+    from .state_space import (
+        pade_realization as pade_realization,
+        ring_state_space as ring_state_space,
+        string_state_space as string_state_space,
+    )
+    from .string_stability import (
+        OpenString as OpenString,
+        PeakGain as PeakGain,
+        head_to_tail_response as head_to_tail_response,
+        head_to_tail_transfer as head_to_tail_transfer,
+        leader_response as leader_response,
+        leader_transfer as leader_transfer,
+        peak_gain as peak_gain,
+    )
