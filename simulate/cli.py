@@ -1,7 +1,7 @@
 """``ringsim``: run one ring-road experiment and print its summary.
 
 Thin layer: parse, check, call :func:`simulate.simulate`, write, print. Everything is checked
-before the run starts, and every problem is one line on stderr (:mod:`simulate.command`):
+before the run starts, and every problem is one line on stderr (:mod:`stability.command`):
 
 * exit status 2, bad input: a value that is not a finite number (``--T nan``), out of range, or
   inconsistent with another (``--N 1000`` with 120 vehicles); an option that would have no
