@@ -1,6 +1,7 @@
 """Source of the time-stepping kernel (plain Python; see :mod:`simulate.kernel`).
 
 This file is the single definition of the kernel. :mod:`simulate.kernel` executes its text
+(with ``batch_serial``, the batch loop of ``batch_parallel`` with ``range`` for ``prange``)
 with the base law bound to ``f``: as plain Python (``backend="python"``), or with every
 function compiled by numba (written to a cache module beside the law's source, so that the
 compiled code is cached across processes).
@@ -216,23 +217,6 @@ def batch_parallel(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_s
         prev_brake, prev_coll, counters, extremes, acc, DX, DV):
     B = hx.shape[0]
     for b in prange(B):
-        run_one(hx[b], hv[b], g0, nsteps, final, dt, K, L[b], a[b], a_max[b], a_brake[b],
-                tau_safe[b], length[b], cap_on[b], brake_on[b], nonneg_on[b], settle_tol[b],
-                lag_n[b], lag_f[b], tr_id[b], eq_h[b],
-                t_start[b], t_other[b], t_wrap[b], t_gaps[b], t_w[b], t_ol[b], t_sl[b],
-                t_link[b], t_tau[b], t_tr[b], t_self[b], noise[b], has_noise,
-                save_every, out_x[b], out_v[b], frame0,
-                prev_brake[b], prev_coll[b], counters[b], extremes[b], acc[b], DX[b], DV[b])
-
-
-def batch_serial(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
-        cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
-        t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
-        t_link, t_tau, t_tr, t_self, noise, has_noise,
-        save_every, out_x, out_v, frame0,
-        prev_brake, prev_coll, counters, extremes, acc, DX, DV):
-    B = hx.shape[0]
-    for b in range(B):
         run_one(hx[b], hv[b], g0, nsteps, final, dt, K, L[b], a[b], a_max[b], a_brake[b],
                 tau_safe[b], length[b], cap_on[b], brake_on[b], nonneg_on[b], settle_tol[b],
                 lag_n[b], lag_f[b], tr_id[b], eq_h[b],

@@ -28,11 +28,10 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import replace
-from typing import Sequence
 
-from stability.command import (EXIT_FAILED, EXIT_OK, CommandParser, finite_float, float_or_inf,
-                               run_command, version)
+from stability.command import EXIT_FAILED, EXIT_OK, CommandParser, finite_float, float_or_inf, run_command, version
 
 __all__ = ["main", "build_parser", "config_from_args"]
 
@@ -147,9 +146,8 @@ def config_from_args(args: argparse.Namespace):
         module docstring) or one that the ``--scenario`` sets.
     """
     from stability import Arrangement, CosineOVF, PlatoonModel, parse_arrangement
-    from stability.models import resolve_base
-
     from stability.model_parameters import unused_model_options
+    from stability.models import resolve_base
 
     from .config import DelayNoise, Perturbation, RingConfig
     from .scenarios import scenario
@@ -213,7 +211,8 @@ def _text(result) -> str:
         f"arrangement  {cfg.arrangement.label} x {cfg.cells} ({cfg.vehicles} vehicles, L = {cfg.L:g} m, "
         f"h = {cfg.headway:g} m, V = {result.eq_speed:g} m/s)",
         f"run          T = {cfg.T:g} s, dt = {cfg.dt:g} s, seed {result.seed}",
-        f"settled      {'yes, at %.1f s' % m.settling_time if m.settled else 'no'} (spread tolerance {cfg.settle_tol:g} m)",
+        f"settled      {f'yes, at {m.settling_time:.1f} s' if m.settled else 'no'} "
+        f"(spread tolerance {cfg.settle_tol:g} m)",
         f"final        headway std {m.final_headway_std:.4g} m, spread {m.final_spread:.4g} m",
         f"speed        min {m.min_speed:.4g} m/s, max {m.max_speed:.4g} m/s",
         f"safety       {m.braking_events} emergency-braking events, {m.collisions} collisions, "

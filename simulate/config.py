@@ -266,11 +266,11 @@ class RingConfig:
             comm += self.delay_noise.max_value
         return float(self.model.reaction_delay) + comm
 
-    def replace(self, **changes: Any) -> "RingConfig":
+    def replace(self, **changes: Any) -> RingConfig:
         """A copy with some fields changed (validated)."""
         return replace(self, **changes)
 
-    def linear(self) -> "RingConfig":
+    def linear(self) -> RingConfig:
         """The same run with the nonlinear modifications (cap, braking, ``v >= 0``) off."""
         return replace(self, cap_acceleration=False, emergency_braking=False, nonnegative_speed=False)
 

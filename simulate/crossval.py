@@ -26,16 +26,14 @@ tests use, ``--vehicles 120`` for the paper's ring).
 from __future__ import annotations
 
 import math
-import sys
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 
 from stability import Arrangement, LinearRing, PlatoonModel, parse_arrangement
-from stability.roots import mode_roots, ring_modes
-
 from stability.command import CommandParser, run_command, version
+from stability.roots import mode_roots, ring_modes
 
 from .config import Perturbation, RingConfig
 from .result import SimulationResult
@@ -413,6 +411,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     stderr; 130 after Ctrl-C)."""
     return run_command("platoon-crossval", _run, argv)
 
-
-if __name__ == "__main__":
-    sys.exit(main())

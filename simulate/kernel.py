@@ -30,7 +30,10 @@ from ._kernel_source import LAG_SNAP, split_lag
 
 __all__ = ["split_lag", "make_kernel", "LAG_SNAP", "cache_dir"]
 
-_SOURCE = inspect.getsource(_kernel_source)
+# one source for both batch loops: the serial one is the parallel one with range for prange
+# (a separate function, so that numba's cache keeps the two compilations apart)
+_SOURCE = inspect.getsource(_kernel_source) + "\n\n" + inspect.getsource(_kernel_source.batch_parallel) \
+    .replace("def batch_parallel(", "def batch_serial(").replace("in prange(", "in range(")
 
 _COMPILE = '''
 

@@ -12,15 +12,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from typing import Callable, Sequence
 
 from stability import Arrangement, PlatoonModel, parse_arrangement
-from stability.mixed import growth_rate, order_check, stable_intervals
-
 from stability.command import CommandParser, finite_float, run_command, version
+from stability.mixed import growth_rate, order_check, stable_intervals
 
 from .scenarios import evenly_mixed, segregated
 
@@ -177,6 +175,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     code (2 for bad input, one line on stderr; 130 after Ctrl-C)."""
     return run_command("platoon-mixed", _run, argv)
 
-
-if __name__ == "__main__":
-    sys.exit(main())

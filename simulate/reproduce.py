@@ -24,17 +24,16 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
 from stability import LinearRing
+from stability.command import CommandParser, run_command, version
 from stability.io import atomic_output, atomic_write, check_output_path
 from stability.roots import rightmost_root, ring_modes
-
-from stability.command import CommandParser, run_command, version
 
 from .ring import simulate_ensemble
 from .scenarios import Scenario, paper_scenarios
@@ -333,6 +332,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     code (2 for bad input, one line on stderr; 130 after Ctrl-C)."""
     return run_command("platoon-reproduce", _run, argv)
 
-
-if __name__ == "__main__":
-    sys.exit(main())

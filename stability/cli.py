@@ -13,7 +13,7 @@ import json
 import os
 import sys
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -224,9 +224,9 @@ def _csv(sm) -> str:
 
 
 def _criterion(model, arrangement, latex: bool) -> dict:
-    from .criteria import LongWaveCriterion, has_symbolic_longwave, printed_criterion, wilson_ward_expression
     import sympy as sp
 
+    from .criteria import LongWaveCriterion, has_symbolic_longwave, printed_criterion, wilson_ward_expression
     from .symbols import Vp, p
 
     pc = printed_criterion(model, arrangement)
@@ -320,7 +320,8 @@ def run(argv: Sequence[str] | None = None) -> int:
         ax = plot_stability_map(sm)
         with atomic_output(plot_path) as tmp:
             ax.figure.savefig(tmp, dpi=200, format=os.path.splitext(plot_path)[1][1:].lower())
-        print(f"{PROG}: figure written to {os.path.abspath(plot_path)}", file=sys.stderr if args.format != "text" else sys.stdout)
+        print(f"{PROG}: figure written to {os.path.abspath(plot_path)}",
+              file=sys.stderr if args.format != "text" else sys.stdout)
     if not sm.certified:
         print(f"{PROG}: warning: some stable sets could not be certified (exit status 3)", file=sys.stderr)
         return EXIT_UNCERTIFIED

@@ -25,7 +25,8 @@ import os
 import signal
 import sys
 import threading
-from typing import Any, Callable, NoReturn, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any, NoReturn
 
 __all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_UNCERTIFIED", "EXIT_INTERRUPTED",
            "CommandParser", "OneLineParser", "version", "finite_float", "float_or_inf", "error",
@@ -44,8 +45,7 @@ def version() -> str:
     >>> version().count(".") >= 1 or version() == "0+unknown"
     True
     """
-    from importlib.metadata import PackageNotFoundError
-    from importlib.metadata import version as _version
+    from importlib.metadata import PackageNotFoundError, version as _version
 
     try:
         return _version("platoon-stability")

@@ -52,8 +52,9 @@ def schema_parameter(option: str, kind: type, name: str | None = None, **kw: Any
 
     Examples
     --------
-    >>> schema_parameter("delay", float, minimum=0)
-    Parameter(name='delay', kind=<class 'float'>, default=0.0, units='s', long_name='forward communication delay tau_f', sweepable=True, minimum=0, exclusive=False, choices=None, finite=True, none=None)
+    >>> p = schema_parameter("delay", float, minimum=0)
+    >>> p.default, p.units, p.long_name
+    (0.0, 's', 'forward communication delay tau_f')
     """
     opt = OPTIONS[option]
     units = opt.units if opt.units is not None or kind is str or kind is bool else "1"

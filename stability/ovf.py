@@ -61,7 +61,24 @@ class OptimalVelocity:
 
 
 @dataclass(frozen=True)
-class CosineOVF(OptimalVelocity):
+class _ParametricOVF(OptimalVelocity):
+    """An OVF given by its parameters: a subclass's ``_build()`` returns ``(expression, name)``."""
+
+    expression: sp.Expr = field(init=False)
+    name: str = field(init=False)
+
+    def _build(self) -> tuple[sp.Expr, str]:
+        raise NotImplementedError
+
+    def __post_init__(self) -> None:
+        expression, name = self._build()
+        object.__setattr__(self, "expression", expression)
+        object.__setattr__(self, "name", name)
+        super().__post_init__()
+
+
+@dataclass(frozen=True)
+class CosineOVF(_ParametricOVF):
     """The paper's optimal velocity function (equation ``ch3_ovf1``).
 
     ``V(h) = v_f/2 (1 - cos(pi (h - h_s)/(h_f - h_s)))`` for ``h_s <= h <= h_f``,
@@ -77,19 +94,15 @@ class CosineOVF(OptimalVelocity):
     h_s: float = 7.0
     h_f: float = 37.0
     v_f: float = 20.0
-    expression: sp.Expr = field(init=False)
-    name: str = field(init=False)
 
-    def __post_init__(self) -> None:
+    def _build(self) -> tuple[sp.Expr, str]:
         if not self.h_f > self.h_s:
             raise ValueError(f"require h_f > h_s, got h_s={self.h_s}, h_f={self.h_f}")
         if not self.v_f > 0:
             raise ValueError(f"require v_f > 0, got v_f={self.v_f}")
         clipped = sp.Min(sp.Max(_h, sp.Float(self.h_s)), sp.Float(self.h_f))
         expr = self.v_f / 2 * (1 - sp.cos(sp.pi * (clipped - self.h_s) / (self.h_f - self.h_s)))
-        object.__setattr__(self, "expression", expr)
-        object.__setattr__(self, "name", f"cosine OVF (h_s={self.h_s:g}, h_f={self.h_f:g}, v_f={self.v_f:g})")
-        super().__post_init__()
+        return expr, f"cosine OVF (h_s={self.h_s:g}, h_f={self.h_f:g}, v_f={self.v_f:g})"
 
     @property
     def sensitive_range(self) -> tuple[float, float]:
@@ -97,7 +110,7 @@ class CosineOVF(OptimalVelocity):
 
 
 @dataclass(frozen=True)
-class TanhOVF(OptimalVelocity):
+class TanhOVF(_ParametricOVF):
     """Bando et al.'s OVF ``V(h) = V1 + V2 tanh(C1 (h - l_c) - C2)``.
 
     Defaults are the values fitted by Bando et al. (1998): ``V1 = 6.75`` m/s,
@@ -115,11 +128,6 @@ class TanhOVF(OptimalVelocity):
     C1: float = 0.13
     C2: float = 1.57
     l_c: float = 5.0
-    expression: sp.Expr = field(init=False)
-    name: str = field(init=False)
 
-    def __post_init__(self) -> None:
-        expr = self.V1 + self.V2 * sp.tanh(self.C1 * (_h - self.l_c) - self.C2)
-        object.__setattr__(self, "expression", expr)
-        object.__setattr__(self, "name", "tanh OVF (Bando et al. 1998)")
-        super().__post_init__()
+    def _build(self) -> tuple[sp.Expr, str]:
+        return self.V1 + self.V2 * sp.tanh(self.C1 * (_h - self.l_c) - self.C2), "tanh OVF (Bando et al. 1998)"
