@@ -9,13 +9,18 @@ import dataclasses
 import functools
 import importlib
 import inspect
+import os
 import re
 import sys
 from pathlib import Path
 
-# Import the packages from this checkout even without ``pip install -e .``.
+# Import the packages from this checkout even without ``pip install -e .``; the notebooks'
+# kernels (separate processes) find them through PYTHONPATH.
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+# This site's own extensions (the tutorials, the command-line reference).
+sys.path.insert(0, str(Path(__file__).resolve().parent / "_ext"))
 
 project = "platoon-stability"
 author = "platoon-stability authors"
@@ -31,13 +36,16 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
     "numpydoc",
-    "myst_parser",
+    "myst_nb",  # MyST Markdown (the notes) and Jupyter notebooks (the tutorials)
+    "tutorials",  # docs/_ext/tutorials.py: notebooks/*.ipynb -> docs/tutorials/
+    "cli_reference",  # docs/_ext/cli_reference.py: generated/cli.rst from the commands' parsers
 ]
 
-source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+# .md (MyST) and .ipynb are registered by myst_nb
+source_suffix = {".rst": "restructuredtext"}
 root_doc = "index"
 templates_path = ["_templates"]
-exclude_patterns = ["_build", "Thumbs.db", ".DS_Store"]
+exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints"]
 
 # ---- autodoc / autosummary ------------------------------------------------------------------
 # Stubs are written to docs/generated/ at every build (git-ignored), one page per module.
@@ -62,6 +70,23 @@ numpydoc_xref_param_type = False
 # ---- MyST (the Markdown notes) --------------------------------------------------------------
 # GitHub-style anchors so "#section" links inside the notes work on the site as on GitHub.
 myst_heading_anchors = 3
+
+# ---- myst-nb (the tutorials) -----------------------------------------------------------------
+# The notebooks are committed without outputs: every build runs them (in docs/tutorials/, the
+# copies' folder), and a notebook that fails (one of its assertions, an exception) fails the
+# build. Figures are shown inline.
+nb_execution_mode = "force"
+nb_execution_timeout = 300  # seconds per cell
+nb_execution_raise_on_error = True
+nb_execution_show_tb = True
+nb_merge_streams = True
+# inline figures in the executed notebooks even where MPLBACKEND says otherwise (e.g. Agg):
+# without it the kernel (ipykernel) chooses its inline backend
+os.environ.pop("MPLBACKEND", None)
+# one BLAS thread in the kernels: their matrices are small, and on a loaded machine threaded
+# LAPACK makes them many times slower (e.g. a 240 x 240 eigenproblem: 2 s instead of 0.05 s)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 # ---- cross-references -----------------------------------------------------------------------
 # Report every unresolved reference (with -W, as an error) ...
