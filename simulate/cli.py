@@ -60,9 +60,7 @@ SCENARIO_SETS = (("model", "--model"), ("N", "--N"), ("arrangement", "--arrangem
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (defaults: the paper's Section 4; options from
     :data:`stability.options.OPTIONS`)."""
-    from stability.options import add_format, add_option, add_ovf, add_quiet
-
-    from .plot import FIGURE_FORMATS
+    from stability.options import FIGURE_FORMATS, add_format, add_option, add_ovf, add_quiet
 
     num = finite_float
     D = DEFAULTS

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from stability.io import atomic_outputs, check_output_path
+from stability.options import FIGURE_FORMATS
 from stability.plot import arrangement_words
 
 from .result import SimulationResult
@@ -324,7 +325,6 @@ def plot_comparison(results: Sequence[SimulationResult], kinds: Sequence[str] = 
 
 
 #: Figure formats :func:`save_figures` writes (matplotlib's names).
-FIGURE_FORMATS = ("png", "pdf", "svg")
 
 _PANELS = ("headways", "speeds", "spacetime")
 

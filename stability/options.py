@@ -36,7 +36,7 @@ import sys
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["CONNECTIONS", "DELAY_TARGETS", "FORMATS", "Option", "OPTIONS", "add_option", "add_ovf",
+__all__ = ["CONNECTIONS", "DELAY_TARGETS", "FORMATS", "FIGURE_FORMATS", "Option", "OPTIONS", "add_option", "add_ovf",
            "add_format", "add_quiet", "add_deprecated_alias", "parse_ovf", "default"]
 
 #: Inter-platoon connections (``ovm``: every vehicle an HDV).
@@ -45,6 +45,8 @@ CONNECTIONS = ("ovm", "none", "front", "twoway")
 DELAY_TARGETS = ("headway", "remote")
 #: The ``--format`` vocabulary of every command.
 FORMATS = ("text", "csv", "json")
+#: Figure files the commands write (by extension or ``--plot-format``).
+FIGURE_FORMATS = ("png", "pdf", "svg")
 
 
 @dataclass(frozen=True)
