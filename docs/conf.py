@@ -127,9 +127,19 @@ def _resolve_reexport(app, env, node, contnode):
     if node.get("refdomain") != "py":
         return None
     target = node.get("reftarget", "").lstrip("~.")
-    head, _, rest = target.partition(".")
-    if head in _PACKAGES and rest:
-        found = _package_object(head, rest)
+    parts = target.split(".")
+    found = None
+    if parts[0] in _PACKAGES:  # the innermost (sub)package that re-exports the name
+        for i in range(len(parts) - 1, 0, -1):
+            package = ".".join(parts[:i])
+            try:
+                is_package = hasattr(importlib.import_module(package), "__path__")
+            except ImportError:
+                continue
+            if is_package:
+                found = _package_object(package, ".".join(parts[i:]))
+                if found is not None:
+                    break
     elif node.get("py:module") in _PACKAGES:
         found = _package_object(node["py:module"], target)
     else:
