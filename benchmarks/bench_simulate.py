@@ -101,7 +101,7 @@ def main() -> None:
     print(f"   no delay              {t0:8.3f} s")
     for d in (0.8, 0.35):
         cfg = tw.replace(model=PlatoonModel("twoway", delay=d))
-        td = best(lambda: simulate(cfg), reps)
+        td = best(lambda cfg=cfg: simulate(cfg), reps)
         print(f"   delay {d:<4g} s          {td:8.3f} s   ratio to no delay {td / t0:5.2f}, "
               f"to the paper's run {td / t_eng:5.2f}")
 

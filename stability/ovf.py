@@ -6,8 +6,8 @@ Each function is a SymPy expression in the headway symbol :data:`stability.symbo
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
-from typing import Callable
 
 import numpy as np
 import sympy as sp

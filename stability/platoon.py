@@ -34,8 +34,7 @@ import sympy as sp
 from .arrangement import Arrangement, Platoon
 from .base import CarFollowingModel, ovm
 from .options import CONNECTIONS  # the connection levels: all HDVs; no, front or two-way connection
-from .symbols import p as p_sym
-from .symbols import tau_b, tau_f, tau_r
+from .symbols import p as p_sym, tau_b, tau_f, tau_r
 
 __all__ = ["CONNECTIONS", "Term", "VehicleLaw", "PlatoonModel"]
 

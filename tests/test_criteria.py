@@ -5,8 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from stability import Arrangement, CosineOVF, LinearRing, PlatoonModel
-from stability.criteria import (LongWaveCriterion, longwave_coefficients, printed_criterion,
-                                theorem1, theorem2)
+from stability.criteria import LongWaveCriterion, longwave_coefficients, printed_criterion, theorem1, theorem2
 from stability.maps import stability_map
 from stability.symbols import Vp, a
 

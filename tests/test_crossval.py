@@ -11,15 +11,22 @@ import json
 
 import numpy as np
 import pytest
-
-from stability.command import version
 import scipy.linalg
-from reference import full_jacobian
 
+from reference import full_jacobian
 from simulate import Perturbation, RingConfig
-from simulate.crossval import (CrossvalCase, GrowthComparison, default_cases, fit_growth_rate,
-                               growth_rate_comparison, main, predicted_root, run_length)
+from simulate.crossval import (
+    CrossvalCase,
+    GrowthComparison,
+    default_cases,
+    fit_growth_rate,
+    growth_rate_comparison,
+    main,
+    predicted_root,
+    run_length,
+)
 from stability import Arrangement, PlatoonModel, parse_arrangement
+from stability.command import version
 
 
 @pytest.fixture(scope="module")

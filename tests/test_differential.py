@@ -394,7 +394,7 @@ def _compute_reference(case: Case, tier: str) -> Expected:
     for nodes in SPECTRAL_NODES:
         scan = R.reference_stable_set(model, arr, case.M, case.h, case.a_max, nodes=nodes, **grid)
         finer = R.SpectralReference(model, arr, case.M, case.h, nodes + nodes // 2)
-        rates = [lambda a, r=scan.reference: R.rate_and_noise(r, a), lambda a: R.rate_and_noise(finer, a)]
+        rates = [lambda a, r=scan.reference: R.rate_and_noise(r, a), lambda a, f=finer: R.rate_and_noise(f, a)]
         res = [_resolution(b, rates, SPECTRAL_LEVELS) for b in scan.boundaries]
         if not any(why == "discretization" for _, why in res):
             break  # more nodes help the discretization only, not rounding

@@ -79,9 +79,10 @@ def test_every_option_checks_its_range_and_names_its_flag(name):
 
 
 def test_the_simulator_and_the_maps_take_their_defaults_from_the_schema():
+    import inspect
+
     from simulate import RingConfig
     from stability.maps import stability_map
-    import inspect
 
     cfg = RingConfig()
     assert (cfg.a, cfg.a_max, cfg.T, cfg.dt, cfg.vehicles) == tuple(

@@ -7,13 +7,19 @@ import json
 import numpy as np
 import pytest
 
-from stability.command import version
 from reference import FullSystem
-
 from simulate import paper_scenarios, simulate
-from simulate.reproduce import (FIGURES, PAPER_STATEMENTS, figure_ch3_f1, linear_prediction,
-                                main, reproduce, scenario_summary)
+from simulate.reproduce import (
+    FIGURES,
+    PAPER_STATEMENTS,
+    figure_ch3_f1,
+    linear_prediction,
+    main,
+    reproduce,
+    scenario_summary,
+)
 from stability import Arrangement, PlatoonModel
+from stability.command import version
 
 PAPER_FIGURES = {"sim1-1-1h", "sim1-1-1v", "sim1-1-2h", "sim1-2-1h", "sim1-2-1v", "sim1-2-2",
                  "sim2-1-1h", "sim2-2-1h"}
