@@ -30,6 +30,7 @@ import sympy as sp
 from .arrangement import Arrangement
 from .base import CarFollowingModel
 from .delays import DelayMethod
+from .intervals import StableIntervals
 from .linear import LinearRing
 from .platoon import PlatoonModel
 from .symbols import Vp, a, lam, p, tau_b, tau_f, tau_r
@@ -294,13 +295,12 @@ def longwave_coefficients(ring: LinearRing, h: float, sens: float,
     first-order Taylor treatment), independently of the symbolic route.
     """
     method = DelayMethod.parse(method)
-    pv = ring.partial_values(h, sens)
-    coeff = ring._factor * pv[ring._point, ring._partial]
+    cp = ring.couplings(h, sens)
     n = ring.n
     e2 = 0.0 if method.kind == "taylor" else 1.0
     mats = {k: np.zeros((n, n)) for k in ("0", "l", "e", "ll", "le", "ee")}
     tr = ring.reaction_delay
-    for r, c, s, lag, kind, v in zip(ring._row, ring._col, ring._shift, ring._lag, ring._kind, coeff):
+    for r, c, s, lag, kind, v in zip(cp.row, cp.col, cp.shift, cp.lag, cp.order, cp.coefficient):
         L = lag + tr  # E(tau_r) E(lag) = exp(-lambda (tau_r + lag)) to second order
         # g(lambda) = lambda^kind E(lambda, L); its Taylor coefficients at 0
         if kind == 0:
@@ -382,12 +382,15 @@ def wilson_ward_critical(base: CarFollowingModel, headway: float, a_max: float =
     1.094395
     """
     iv = positive_intervals(lambda x: float(wilson_ward(base, float(headway), x)), a_max, 400)
-    return iv[-1][0] if iv and iv[-1][1] >= a_max else None
+    return StableIntervals(iv, a_max).critical_a
 
 
 def positive_intervals(f, a_max: float, points: int) -> list[tuple[float, float]]:
     """Intervals of ``(0, a_max]`` where the scalar function ``f(a) > 0``: sign changes on a
     geometric grid of ``points`` values from ``1e-6 a_max``, each refined by Brent's method.
+
+    The pairs end at ``a_max`` itself (a number, not ``None``); ``StableIntervals(pairs, a_max)``
+    (:class:`~stability.intervals.StableIntervals`) reads them as a stable set.
 
     Examples
     --------

@@ -256,21 +256,43 @@ class LinearRing:
         hs = term_headways(self.model, self.laws, eq.headways, eq.speed)
         return np.array([base.partials(hs[q][k], float(a), speed=eq.speed) for q, k in self._term_points])
 
-    def couplings(self, h: float, a: float) -> Couplings:
+    def couplings(self, h: float | None = None, a: float | None = None,
+                  partials: np.ndarray | None = None) -> Couplings:
         """The couplings of :meth:`mode_matrix` at headway ``h`` and sensitivity ``a``.
 
         The same numbers the mode matrix is assembled from, for consumers that need the
-        vehicles' equations one coupling at a time (transfer functions, state-space models).
+        vehicles' equations one coupling at a time (transfer functions, state-space models,
+        bounds and expansions of the characteristic function).
+
+        Parameters
+        ----------
+        h, a : float, optional
+            Headway (m) and sensitivity (1/s) of the linearization point.
+        partials : ndarray, shape (points, 3), optional
+            Instead of ``h`` and ``a``: the values ``(f_h, f_dv, f_v)`` at each linearization
+            point (:meth:`partial_values`), or any other numbers to weight the couplings with
+            (e.g. bounds on their moduli); ``coefficient[e]`` is then the coupling's weight
+            times its entry of ``partials``.
 
         Examples
         --------
         >>> from stability import PlatoonModel, Arrangement, LinearRing
-        >>> c = LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1)).couplings(22.0, 0.6)
+        >>> ring = LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1))
+        >>> c = ring.couplings(22.0, 0.6)
         >>> [(int(s), int(o), round(float(k), 6))       # the OVM has f_dv = 0: skip those
         ...  for s, o, k in zip(c.shift, c.order, c.coefficient) if k != 0]
         [(0, 1, -0.6), (0, 0, -0.628319), (1, 0, 0.628319)]
+        >>> bool(np.all(ring.couplings(partials=ring.partial_values(22.0, 0.6)).coefficient
+        ...             == c.coefficient))
+        True
         """
-        pv = self.partial_values(h, a)
+        if partials is None:
+            if h is None or a is None:
+                raise TypeError("couplings needs the headway h and sensitivity a, or partials")
+            partials = self.partial_values(h, a)
+        elif h is not None or a is not None:
+            raise TypeError("give either h and a, or partials, not both")
+        pv = np.asarray(partials)
         return Couplings(self._row.copy(), self._col.copy(), self._shift.copy(), self._lag.copy(),
                          self._kind.copy(), self._factor * pv[self._point, self._partial],
                          self.reaction_delay)

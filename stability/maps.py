@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
@@ -19,10 +19,14 @@ from .arrangement import Arrangement
 from .criteria import (LongWaveCriterion, has_symbolic_longwave, longwave_coefficients, positive_intervals,
                        printed_criterion, wilson_ward_critical)
 from .delays import DelayMethod
+from .intervals import StableIntervals
 from .linear import LinearRing
 from .neutral import NeutralSolver, StableSet
 from .platoon import PlatoonModel
 from .roots import ring_modes
+
+if TYPE_CHECKING:  # xarray is imported where it is used: ``import stability`` stays light
+    import xarray
 
 __all__ = ["StabilityPoint", "NeutralCurve", "StabilityMap", "stability_map", "continuum_modes",
            "default_headways", "check_headways"]
@@ -37,28 +41,33 @@ class StabilityPoint:
     test for strings of identical undelayed vehicles (HDV-only cells, continuum).
     ``certified`` says whether independent root counts confirmed ``stable_a``
     (``certified`` of :class:`~stability.neutral.StableSet`; for the continuum, on the grid of mode angles).
+    ``stable_a`` is a :class:`~stability.intervals.StableIntervals` (a plain list of ``(lo, hi)``
+    pairs is accepted and converted, with the range's top unknown).
     """
 
     h: float
     slope: float | None
-    stable_a: list[tuple[float, float | None]]
+    stable_a: StableIntervals
     theorem: float | None
     longwave: float | None
     unstable_at_a_max: int = 0
     wilson_ward: float | None = None
     certified: bool = True
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.stable_a, StableIntervals):
+            object.__setattr__(self, "stable_a", StableIntervals(self.stable_a))
+
     @property
     def critical_a(self) -> float | None:
-        """Lower end of the stable interval reaching ``a_max``, if any."""
-        if self.stable_a and self.stable_a[-1][1] is None:
-            return self.stable_a[-1][0]
-        return None
+        """Lower end of the stable interval reaching ``a_max``, if any
+        (:attr:`StableIntervals.critical_a <stability.intervals.StableIntervals.critical_a>`)."""
+        return self.stable_a.critical_a
 
     def to_dict(self) -> dict:
         """Plain data (the JSON output of ``stabmap``)."""
         return {"h": self.h, "V_prime": self.slope,
-                "stable_a": [[lo, hi] for lo, hi in self.stable_a],
+                "stable_a": self.stable_a.to_json(),
                 "theorem": self.theorem, "longwave": self.longwave,
                 "unstable_roots_at_a_max": self.unstable_at_a_max, "wilson_ward": self.wilson_ward,
                 "certified": self.certified}
@@ -127,6 +136,94 @@ class StabilityMap:
         """The :meth:`to_dict` data as JSON."""
         return json.dumps(self.to_dict(), **kw)
 
+    def to_xarray(self) -> xarray.Dataset:
+        """The map as an :class:`xarray.Dataset` over ``(delay, h)``.
+
+        Variables (``nan`` where a value is ``None``): ``critical_a`` (lower end of the stable
+        interval reaching ``a_max``), ``lowest_boundary`` (the smallest ``a`` where stability
+        changes), ``n_intervals``, ``stable_lo`` / ``stable_hi`` along ``interval`` (padded with
+        ``nan``; an open upper end is ``a_max``), ``certified``, ``unstable_roots_at_a_max``,
+        the closed-form columns ``theorem``, ``longwave`` and ``wilson_ward``, and ``V_prime``
+        over ``h``. Coordinate ``delay_bwd`` runs along ``delay``. ``attrs`` are the scalar
+        entries of :meth:`to_dict` (``None`` as ``"none"``, booleans as ``"true"`` /
+        ``"false"``, the notes joined by newlines), netCDF-ready.
+
+        Examples
+        --------
+        >>> from stability import PlatoonModel, Arrangement
+        >>> sm = stability_map(PlatoonModel("none"), Arrangement.uniform(3), delays=[0.0],
+        ...                    headways=[18.0, 22.0])
+        >>> ds = sm.to_xarray()
+        >>> ds["critical_a"].dims, round(float(ds["critical_a"].sel(delay=0.0, h=22.0)), 6)
+        (('delay', 'h'), 1.256637)
+        >>> ds.attrs["arrangement"], ds["stable_hi"].attrs["units"]
+        ('3', '1/s')
+        """
+        import xarray as xr
+
+        hs = [pt.h for pt in self.curves[0].points] if self.curves else []
+        if any([pt.h for pt in c.points] != hs for c in self.curves):
+            raise ValueError("the curves of the map are over different headways")
+        D, H = len(self.curves), len(hs)
+        width = max((len(pt.stable_a) for c in self.curves for pt in c.points), default=0)
+        num = lambda x: np.nan if x is None else float(x)
+        f = {k: np.full((D, H), np.nan) for k in ("critical_a", "lowest_boundary", "theorem", "longwave",
+                                                   "wilson_ward")}
+        lo, hi = np.full((D, H, width), np.nan), np.full((D, H, width), np.nan)
+        n_iv, unstable = np.zeros((D, H), dtype=np.int64), np.zeros((D, H), dtype=np.int64)
+        certified = np.zeros((D, H), dtype=bool)
+        for d, c in enumerate(self.curves):
+            for k, pt in enumerate(c.points):
+                f["critical_a"][d, k] = num(pt.critical_a)
+                ends = pt.stable_a.boundaries
+                f["lowest_boundary"][d, k] = ends[0] if ends else np.nan
+                f["theorem"][d, k], f["longwave"][d, k] = num(pt.theorem), num(pt.longwave)
+                f["wilson_ward"][d, k] = num(pt.wilson_ward)
+                arr = StableIntervals(pt.stable_a, self.a_max).to_array()
+                lo[d, k, :len(arr)], hi[d, k, :len(arr)] = arr[:, 0], arr[:, 1]
+                n_iv[d, k], unstable[d, k] = len(arr), pt.unstable_at_a_max
+                certified[d, k] = pt.certified
+        slope = np.array([num(pt.slope) for pt in self.curves[0].points]) if self.curves else np.zeros(0)
+        dh, per = ("delay", "h"), ("delay", "h", "interval")
+        inv = "1/s"
+        data = {
+            "critical_a": (dh, f["critical_a"], {"long_name": "lowest a from which every a up to a_max "
+                                                               "is stable", "units": inv}),
+            "lowest_boundary": (dh, f["lowest_boundary"], {"long_name": "smallest a where stability "
+                                                                         "changes", "units": inv}),
+            "n_intervals": (dh, n_iv, {"long_name": "number of stable intervals of a in (0, a_max]"}),
+            "stable_lo": (per, lo, {"long_name": "lower end of a stable interval", "units": inv}),
+            "stable_hi": (per, hi, {"long_name": "upper end of a stable interval (a_max: up to a_max)",
+                                    "units": inv}),
+            "certified": (dh, certified, {"long_name": "stable set confirmed by independent root counts"}),
+            "unstable_roots_at_a_max": (dh, unstable, {"long_name": "roots in the right half-plane at "
+                                                                    "a_max"}),
+            "theorem": (dh, f["theorem"], {"long_name": "critical a of the printed theorem",
+                                           "units": inv}),
+            "longwave": (dh, f["longwave"], {"long_name": "critical a of the derived long-wave "
+                                                          "criterion", "units": inv}),
+            "wilson_ward": (dh, f["wilson_ward"], {"long_name": "critical a of the Wilson & Ward test",
+                                                   "units": inv}),
+            "V_prime": (("h",), slope, {"long_name": "slope of the optimal velocity function",
+                                        "units": inv}),
+        }
+        coords = {
+            "delay": ("delay", np.array([c.delay for c in self.curves], dtype=float),
+                      {"long_name": "forward communication delay", "units": "s"}),
+            "delay_bwd": ("delay", np.array([c.delay_bwd for c in self.curves], dtype=float),
+                          {"long_name": "backward communication delay", "units": "s"}),
+            "h": ("h", np.array(hs, dtype=float), {"long_name": "equilibrium headway", "units": "m"}),
+            "interval": ("interval", np.arange(width), {"long_name": "interval number"}),
+        }
+        attrs = {}
+        for key, val in self.to_dict().items():
+            if key == "curves":
+                continue
+            if key == "notes":
+                val = "\n".join(val)
+            attrs[key] = "none" if val is None else ("true" if val else "false") if isinstance(val, bool) else val
+        return xr.Dataset(data, coords, attrs)
+
 
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
@@ -170,19 +267,6 @@ def continuum_modes(points: int = 64) -> np.ndarray:
     """Mode angles for the continuum: 0, and ``pi (k/K)^2`` for ``k = 1..K`` (dense near 0)."""
     k = np.arange(1, points + 1)
     return np.concatenate(([0.0], np.pi * (k / points) ** 2))
-
-
-def _intersect(a: list[tuple[float, float]], b: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    out, i, j = [], 0, 0
-    while i < len(a) and j < len(b):
-        lo, hi = max(a[i][0], b[j][0]), min(a[i][1], b[j][1])
-        if hi > lo:
-            out.append((lo, hi))
-        if a[i][1] < b[j][1]:
-            i += 1
-        else:
-            j += 1
-    return out
 
 
 def _longwave_set(ring: LinearRing, h: float, a_max: float, method) -> list[tuple[float, float]]:
@@ -268,15 +352,14 @@ def stability_map(
         lw = _longwave(m, arrangement, ring, method)
         points = []
         for k, st in enumerate(sets):
-            intervals = [(lo, a_max if hi is None else hi) for lo, hi in st.intervals]
+            intervals = st.intervals
             if ring_vehicles is None:  # between grid angles a boundary may reach further
-                intervals = _refine_envelope(solver, st, intervals, modes, a_max)
+                intervals = _refine_envelope(solver, st, modes, a_max)
             limit = None
             if ring_vehicles is None and ring.common_point:  # the limit theta -> 0+, exactly
-                limit = (lw.stable_set(float(slopes[k]), a_max) if lw is not None
-                         else _longwave_set(ring, float(h[k]), a_max, method))
-                intervals = _intersect(intervals, limit)
-            intervals = [(lo, None if hi >= a_max else hi) for lo, hi in intervals]
+                limit = StableIntervals(lw.stable_set(float(slopes[k]), a_max) if lw is not None
+                                        else _longwave_set(ring, float(h[k]), a_max, method), a_max)
+                intervals = intervals.intersect(limit)
             th = None
             if printed is not None:
                 val = float(printed(slopes[k]))
@@ -285,8 +368,8 @@ def stability_map(
             if lw is not None:
                 roots = [r for r in lw.critical_values(float(slopes[k])) if r <= a_max]
                 lw_crit = max(roots) if roots else None
-            if lw_crit is None and limit and limit[-1][1] >= a_max:  # e.g. stable for every a
-                lw_crit = limit[-1][0]
+            if lw_crit is None and limit is not None:  # e.g. stable for every a
+                lw_crit = limit.critical_a
             ww = wilson_ward_critical(m.base, float(h[k]), a_max) if hdv_string else None
             points.append(StabilityPoint(float(h[k]), float(slopes[k]) if has_slope else None,
                                          intervals, th, lw_crit, st.unstable_at_a_max, ww, st.certified))
@@ -328,14 +411,15 @@ def _disagreements(label, kind, model, points, a_max, value) -> list[str]:
             f"{kind} {fmt(closed)}"]
 
 
-def _refine_envelope(solver: NeutralSolver, st: StableSet, intervals, modes, a_max):
+def _refine_envelope(solver: NeutralSolver, st: StableSet, modes, a_max) -> StableIntervals:
     """Continuum: move each boundary to the extreme of its crossing branch between grid angles.
 
     A lower end (roots leave the right half-plane as ``a`` grows) is the largest crossing ``a``
     over the neighbouring angles; an upper end the smallest.
     """
     out = []
-    for lo, hi in intervals:
+    for lo, hi in st.intervals.to_array():
+        lo, hi = float(lo), float(hi)
         for end, sense in ((lo, +1), (hi, -1)):
             if end <= 0 or end >= a_max:
                 continue
@@ -350,7 +434,7 @@ def _refine_envelope(solver: NeutralSolver, st: StableSet, intervals, modes, a_m
             lo, hi = (new, hi) if sense > 0 else (lo, new)
         if hi > lo:
             out.append((lo, hi))
-    return out
+    return StableIntervals(out, a_max)
 
 
 def _longwave(model, arrangement, ring, method) -> LongWaveCriterion | None:

@@ -41,6 +41,7 @@ import numpy as np
 
 from .arrangement import Arrangement
 from .equilibrium import equilibrium
+from .intervals import StableIntervals
 from .platoon import PlatoonModel
 
 __all__ = ["ring_jacobian", "ring_eigenvalues", "growth_rate", "stable_intervals",
@@ -117,18 +118,22 @@ def growth_rate(model: PlatoonModel, arrangement: Arrangement, h: float, a: floa
 
 
 def stable_intervals(model: PlatoonModel, arrangement: Arrangement, h: float, a_max: float = 5.0,
-                     cells: int = 1, samples: int = 50, tol: float = 1e-8
-                     ) -> list[tuple[float, float | None]]:
+                     cells: int = 1, samples: int = 50, tol: float = 1e-8) -> StableIntervals:
     """Intervals of ``a`` in ``(0, a_max]`` where the ring is linearly stable.
 
     A scan of :func:`growth_rate` on ``samples`` points, then bisection of every sign change
     (no monotonicity assumed). ``None`` as upper end: stable up to ``a_max``.
 
+    Returns
+    -------
+    StableIntervals
+        The stable set (it iterates as ``(lo, hi)`` pairs).
+
     Examples
     --------
     >>> from stability import Arrangement
     >>> iv = stable_intervals(PlatoonModel("ovm"), Arrangement.uniform(1), 22.0, cells=40)
-    >>> round(iv[0][0], 4)          # 2 V'(22) cos^2(pi/40)
+    >>> round(iv.critical_a, 4)          # 2 V'(22) cos^2(pi/40)
     2.0815
     """
     if not a_max > 0:
@@ -162,7 +167,7 @@ def stable_intervals(model: PlatoonModel, arrangement: Arrangement, h: float, a_
     for left, right in zip(points[:-1], points[1:]):
         if rate(0.5 * (left + right)) < 0:
             out.append((left, None if right == a_max else right))
-    return out
+    return StableIntervals(out, a_max)
 
 
 def loop_characteristic(model: PlatoonModel, arrangement: Arrangement, h: float, a: float, lam,

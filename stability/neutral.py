@@ -51,6 +51,7 @@ import numpy as np
 
 from .delays import DelayMethod
 from ._kernels import branch_scan, match_branches, phase_steps
+from .intervals import StableIntervals
 from .linear import LinearRing
 from .roots import matrix_polynomial_roots
 
@@ -78,9 +79,10 @@ class StableSet:
     ----------
     h : float
         Equilibrium headway, m.
-    intervals : list of (float, float or None)
+    intervals : StableIntervals
         Maximal stable intervals within ``(0, a_max]``; ``None`` as upper end means stable up to
-        ``a_max``.
+        ``a_max``. (A plain list of ``(lo, hi)`` pairs is accepted and converted, with the
+        range's top unknown.)
     crossings : list of Crossing
         Every crossing in ``(0, a_max]``, ascending in ``a``.
     unstable_at_a_max : int
@@ -92,10 +94,14 @@ class StableSet:
     """
 
     h: float
-    intervals: list[tuple[float, float | None]]
+    intervals: StableIntervals
     crossings: list[Crossing] = field(default_factory=list)
     unstable_at_a_max: int = 0
     certified: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.intervals, StableIntervals):
+            object.__setattr__(self, "intervals", StableIntervals(self.intervals))
 
     def count_at(self, a: float) -> int:
         """Unstable roots at sensitivity ``a`` implied by the anchor count and the crossings."""
@@ -103,10 +109,9 @@ class StableSet:
 
     @property
     def critical_a(self) -> float | None:
-        """Lower end of the stable interval that reaches ``a_max`` (``None`` if there is none)."""
-        if self.intervals and self.intervals[-1][1] is None:
-            return self.intervals[-1][0]
-        return None
+        """Lower end of the stable interval that reaches ``a_max`` (``None`` if there is none):
+        :attr:`StableIntervals.critical_a <stability.intervals.StableIntervals.critical_a>`."""
+        return self.intervals.critical_a
 
 
 def _newton_update(g, gw, ga):
@@ -196,15 +201,17 @@ class NeutralSolver:
         taylor = self.method.kind == "taylor"
         powers = self._s_max ** np.arange(C.shape[-1])
         f = (np.abs(C) @ powers).max(axis=0)  # bounds of |f| per point over sigma <= sigma_max
-        mag = np.abs(r._factor) * f[r._point, r._partial]
+        # the couplings weighted by those bounds: |weight| * bound (f >= 0, so this is exact)
+        cp = r.couplings(partials=f)
+        mag = np.abs(cp.coefficient)
         P = np.polynomial.polynomial
         worst = 0.0
         for i in range(r.n):
             rhs = np.zeros(1)
-            for e in np.flatnonzero(r._row == i):
-                term = mag[e] * (np.array([0.0, 1.0]) if r._kind[e] else np.ones(1))
-                if taylor and r._lag[e]:
-                    term = P.polymul(term, [1.0, r._lag[e]])
+            for e in np.flatnonzero(cp.row == i):
+                term = mag[e] * (np.array([0.0, 1.0]) if cp.order[e] else np.ones(1))
+                if taylor and cp.lag[e]:
+                    term = P.polymul(term, [1.0, cp.lag[e]])
                 rhs = P.polyadd(rhs, term)
             if taylor and r.reaction_delay:
                 rhs = P.polymul(rhs, [1.0, r.reaction_delay])
@@ -905,6 +912,5 @@ class NeutralSolver:
             if intervals and intervals[-1][1] == lo:
                 lo = intervals.pop()[0]
             intervals.append((lo, hi_))
-        if intervals and intervals[-1][1] == self.a_max:
-            intervals[-1] = (intervals[-1][0], None)
-        return StableSet(float(h), intervals, crossings, anchor)
+        # an upper end at a_max reads as None ("up to a_max")
+        return StableSet(float(h), StableIntervals(intervals, self.a_max), crossings, anchor)

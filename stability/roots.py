@@ -9,11 +9,15 @@
 
 The translation root ``lambda = 0`` of mode ``theta = 0`` (a uniform shift of every vehicle) is
 removed, never reported as neutral stability.
+
+:func:`spectrum` gathers the rightmost root of every mode into one labelled array
+(:class:`xarray.DataArray` over ``theta``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg
@@ -22,8 +26,11 @@ from .delays import DelayMethod
 from .linear import LinearRing
 from .spectral import spectral_eigenvalues
 
+if TYPE_CHECKING:  # xarray is imported where it is used: ``import stability`` stays light
+    import xarray
+
 __all__ = ["ModeRoots", "RightmostRoot", "mode_roots", "rightmost_root", "ring_modes", "residual",
-           "refine_root", "matrix_polynomial_roots"]
+           "refine_root", "matrix_polynomial_roots", "spectrum"]
 
 
 @dataclass(frozen=True)
@@ -223,3 +230,105 @@ def rightmost_root(ring: LinearRing, h: float, a: float, modes, method: DelayMet
     if best is None:
         raise RuntimeError("no characteristic root found")
     return best
+
+
+def _undelayed_rightmost(ring: LinearRing, theta: np.ndarray, h: float, a: float) -> np.ndarray:
+    """Rightmost root of every mode of an undelayed ring, all modes at once: the eigenvalues
+    of the companion matrices ``[[0, I], [A_0(theta), A_1(theta)]]`` of
+    ``lambda^2 xi = (A_0 + lambda A_1) xi``, assembled from :meth:`.LinearRing.couplings`."""
+    n = ring.n
+    cp = ring.couplings(h, a)
+    phase = np.exp(1j * theta[:, None] * cp.shift[None, :])  # (modes, couplings)
+    A = np.zeros((theta.size, 2 * n, 2 * n), dtype=complex)
+    A[:, :n, n:] = np.eye(n)
+    for order in (0, 1):
+        sel = np.flatnonzero(cp.order == order)
+        for e in sel:
+            A[:, n + cp.row[e], order * n + cp.col[e]] += cp.coefficient[e] * phase[:, e]
+    ev = np.linalg.eigvals(A)
+    out = np.empty(theta.size, dtype=complex)
+    for k, t in enumerate(theta):
+        roots = ev[k]
+        if t == 0.0:  # the translation root, as in mode_roots
+            i = int(np.argmin(np.abs(roots)))
+            if abs(roots[i]) < 1e-7:
+                roots = np.delete(roots, i)
+        out[k] = _rightmost(roots)
+    return out
+
+
+def _rightmost(roots: np.ndarray) -> complex:
+    """The rightmost of ``roots``; of several with the same real part (to ``1e-10`` of the
+    roots' scale: a conjugate pair of a real mode, repeated platoons) the one with the
+    largest imaginary part, so that the choice does not depend on rounding."""
+    if roots.size == 0:
+        return complex(np.nan, np.nan)
+    top = roots.real.max()
+    tie = roots[roots.real >= top - 1e-10 * max(1.0, float(np.abs(roots).max()))]
+    return complex(tie[np.argmax(tie.imag)])
+
+
+def spectrum(ring: LinearRing, h: float, a: float, modes, method: DelayMethod | str = "exact",
+             nodes: int | None = None) -> xarray.DataArray:
+    """The rightmost characteristic root of every mode, as a labelled array over ``theta``.
+
+    Parameters
+    ----------
+    ring : LinearRing
+    h, a : float
+        Equilibrium headway (m) and sensitivity (1/s).
+    modes : array_like of float
+        Mode angles per cell, e.g. :func:`ring_modes`; a scalar gives one mode.
+    method : DelayMethod or str
+        ``"exact"`` (default), ``"pade:K"`` or ``"taylor"``; without delays every treatment
+        is exact.
+    nodes : int, optional
+        Chebyshev nodes of the spectral discretization (exact delays; see :func:`mode_roots`).
+
+    Returns
+    -------
+    xarray.DataArray
+        Complex, 1/s, dimension ``theta`` (coordinate: the mode angles, rad); ``attrs`` hold
+        ``h``, ``a``, ``units``, ``delay_method``, the model and the arrangement. The
+        translation root of ``theta = 0`` is removed; a mode without any root found is
+        ``nan``. Of roots with the same real part (a conjugate pair at ``theta = 0`` or
+        ``pi``) the one with the largest imaginary part is given. ``spectrum(...).real.max()``
+        is the growth rate of :func:`rightmost_root`.
+
+    Notes
+    -----
+    Without delays the modes' companion matrices are solved together (one batched
+    eigenvalue call); with delays each mode goes through :func:`mode_roots`.
+
+    Examples
+    --------
+    >>> from stability import PlatoonModel, Arrangement, LinearRing
+    >>> ring = LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1))
+    >>> s = spectrum(ring, 22.0, 1.0, ring_modes(120))
+    >>> s.dims, s.sizes["theta"], s.attrs["units"]
+    (('theta',), 61, '1/s')
+    >>> bool(s.real.max() > 0), bool(s.real.isel(theta=-1) < 0)   # a = 1 < 2 V'(22); theta = pi
+    (True, True)
+    """
+    import xarray as xr
+
+    method = DelayMethod.parse(method)
+    theta = np.atleast_1d(np.asarray(modes, dtype=float))
+    if theta.ndim != 1 or not np.all(np.isfinite(theta)):
+        raise ValueError("modes must be a 1-D array of finite mode angles")
+    delayed = len(ring.lags) > 1 or ring.reaction_delay > 0
+    if not delayed:
+        roots = _undelayed_rightmost(ring, theta, float(h), float(a))
+    else:
+        roots = np.empty(theta.size, dtype=complex)
+        for k, t in enumerate(theta):
+            # count=4 refines the same candidates as rightmost_root's count=1; the extra roots
+            # let _rightmost break a tie in the real part
+            r = mode_roots(ring, float(t), h, a, method, count=4, nodes=nodes)
+            roots[k] = _rightmost(r.roots)
+    return xr.DataArray(
+        roots, dims=("theta",), name="rightmost_root",
+        coords={"theta": ("theta", theta, {"long_name": "mode angle per cell", "units": "rad"})},
+        attrs={"long_name": "rightmost characteristic root of each mode", "units": "1/s",
+               "h": float(h), "a": float(a), "delay_method": method.label,
+               "model": ring.model.label, "arrangement": ring.arrangement.label})

@@ -66,3 +66,53 @@ def test_remote_delay_equilibrium_is_a_steady_state():
     # a remote-delay ring still analyses: the linearization has per-term partials
     ring = LinearRing(model, arr)
     assert not ring.common_point and ring.partial_values(22.0, 0.6).shape == (5, 3)
+
+
+@pytest.mark.parametrize("model, cell", [(PlatoonModel("twoway", p=0.4, delay=0.5), "3,1"),
+                                         (PlatoonModel("front", delay=0.7, delay_target="remote"), "2,1")])
+def test_public_couplings_rebuild_the_mode_matrix(model, cell):
+    """``couplings`` (by ``h, a`` or by ``partials``) holds every number the mode matrix has."""
+    ring = LinearRing(model, parse_arrangement(cell))
+    h, a, th = 21.0, 0.7, 0.9
+    cp = ring.couplings(h, a)
+    same = ring.couplings(partials=ring.partial_values(h, a))
+    for name in ("row", "col", "shift", "lag", "order", "coefficient"):
+        np.testing.assert_array_equal(getattr(cp, name), getattr(same, name))
+    lam = np.array([0.3 + 0.8j, -0.2 + 2.0j])
+    n = ring.n
+    P = np.zeros((lam.size, n, n), dtype=complex)
+    for r, c, s, lag, order, k in zip(cp.row, cp.col, cp.shift, cp.lag, cp.order, cp.coefficient):
+        P[:, r, c] -= k * lam**order * np.exp(-lam * (lag + cp.reaction_delay)) * np.exp(1j * th * s)
+    P += lam[:, None, None] ** 2 * np.eye(n)
+    np.testing.assert_allclose(P, ring.mode_matrix(lam, th, h, a), rtol=1e-13, atol=1e-13)
+    # weights instead of partials: the bound the neutral solver's radius uses
+    bound = np.abs(ring.partial_values(h, a))
+    np.testing.assert_array_equal(np.abs(ring.couplings(partials=bound).coefficient), np.abs(cp.coefficient))
+    with pytest.raises(TypeError, match="not both"):
+        ring.couplings(h, a, partials=bound)
+    with pytest.raises(TypeError, match="partials"):
+        ring.couplings(h)
+
+
+def test_linear_ring_is_used_only_through_its_public_api():
+    """No module but stability/linear.py reads LinearRing's private arrays."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    private = {"_row", "_col", "_shift", "_lag", "_kind", "_point", "_partial", "_factor",
+               "_term_points", "_linearize", "_check_structure"}
+    offenders = []
+    for path in sorted([*root.glob("stability/**/*.py"), *root.glob("simulate/**/*.py")]):
+        if path.name == "linear.py" and path.parent.name == "stability":
+            continue
+        try:
+            tree = ast.parse(path.read_text())
+        except SyntaxError:  # a file being edited elsewhere: not this test's subject
+            continue
+        for node in ast.walk(tree):
+            # classes of their own (e.g. OpenString) may keep arrays of the same names on self
+            if (isinstance(node, ast.Attribute) and node.attr in private
+                    and not (isinstance(node.value, ast.Name) and node.value.id == "self")):
+                offenders.append(f"{path.relative_to(root)}:{node.lineno}: .{node.attr}")
+    assert not offenders, offenders

@@ -234,3 +234,46 @@ def test_delay_without_connection_has_no_effect_on_a_whole_ring():
     assert whole.certified and cells.certified
     assert whole.intervals[0][1] is None and len(whole.intervals) == 1
     assert whole.critical_a == pytest.approx(cells.critical_a, rel=1e-9)
+
+
+def test_stability_map_to_xarray_against_its_points_and_the_full_system(tmp_path):
+    """The Dataset is the map laid out over (delay, h); its boundaries are the full system's."""
+    import xarray as xr
+
+    from stability import stability_map
+    from stability.intervals import StableIntervals
+
+    model, arr, M = PlatoonModel("twoway", p=0.3), parse_arrangement("4"), 40
+    hs, a_max = [12.0, 20.0, 30.0], 4.0
+    sm = stability_map(model, arr, delays=[0.0, 0.4], headways=hs, ring_vehicles=M, a_max=a_max)
+    ds = sm.to_xarray()
+    assert ds["critical_a"].dims == ("delay", "h") and ds["stable_lo"].dims == ("delay", "h", "interval")
+    assert ds["delay"].values.tolist() == [0.0, 0.4] and ds["h"].values.tolist() == hs
+    assert ds["delay_bwd"].values.tolist() == [0.0, 0.4] and ds["V_prime"].dims == ("h",)
+    assert ds.attrs["a_max"] == a_max and ds.attrs["ring_vehicles"] == M and ds.attrs["continuum"] == "false"
+    assert np.isfinite(ds["theorem"]).all() and np.isnan(ds["wilson_ward"]).all()  # Theorem 2 applies
+    for d, curve in enumerate(sm.curves):
+        for k, pt in enumerate(curve.points):
+            at = ds.isel(delay=d, h=k)
+            crit = float(at["critical_a"])
+            assert (np.isnan(crit) and pt.critical_a is None) or crit == pt.critical_a
+            n = int(at["n_intervals"])
+            back = StableIntervals(zip(at["stable_lo"].values[:n], at["stable_hi"].values[:n]), a_max)
+            assert back == pt.stable_a and np.isnan(at["stable_lo"].values[n:]).all()
+            assert bool(at["certified"]) == pt.certified
+            assert int(at["unstable_roots_at_a_max"]) == pt.unstable_at_a_max
+            for name, val in (("theorem", pt.theorem), ("longwave", pt.longwave), ("wilson_ward", pt.wilson_ward)):
+                assert (np.isnan(float(at[name])) and val is None) or float(at[name]) == val
+    # independently: the lowest boundary without delay is the first sign change of the full
+    # 2M x 2M system's growth rate
+    for k, h in enumerate(hs):
+        _, _, edges = stable_intervals_full(model, arr, M, h, a_max)
+        low = float(ds["lowest_boundary"].sel(delay=0.0, h=h))
+        if edges:
+            assert low == pytest.approx(edges[0], rel=1e-6)
+        else:
+            assert np.isnan(low)
+    # netCDF-ready as it is
+    ds.to_netcdf(tmp_path / "map.nc", engine="h5netcdf")
+    with xr.open_dataset(tmp_path / "map.nc", engine="h5netcdf") as back:
+        xr.testing.assert_identical(back.load(), ds)
