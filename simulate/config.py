@@ -104,11 +104,11 @@ class DelayNoise:
         """Largest possible draw, s."""
         return self.scale if self.kind == "uniform" else 10.0 * self.scale
 
-    def sample(self, rng: np.random.Generator, shape) -> np.ndarray:
+    def sample(self, rng: np.random.Generator, shape: int | tuple[int, ...]) -> np.ndarray:
         """Draws of ``r_d`` (s)."""
         if self.kind == "uniform":
-            return rng.random(shape) * self.scale
-        return np.minimum(rng.standard_exponential(shape) * self.scale, self.max_value)
+            return np.asarray(rng.random(shape) * self.scale)
+        return np.asarray(np.minimum(rng.standard_exponential(shape) * self.scale, self.max_value))
 
 
 @dataclass(frozen=True, eq=False)

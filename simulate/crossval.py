@@ -33,6 +33,7 @@ import numpy as np
 
 from stability import Arrangement, LinearRing, PlatoonModel, parse_arrangement
 from stability.command import CommandParser, run_command, version
+from stability.platoon import Connection
 from stability.roots import mode_roots, ring_modes
 
 from .config import Perturbation, RingConfig
@@ -262,10 +263,11 @@ def growth_rate_comparison(cases: Sequence[CrossvalCase], amplitude: float = 1e-
     plans = []
     for case in cases:
         cfg = case.config
-        mode = case.mode
-        if mode == "auto":
+        if case.mode == "auto":  # the mode of the predicted rightmost root
             _, th, _ = predicted_root(cfg, None)
-            mode = int(round(th * cfg.cells / (2 * math.pi)))
+            mode: int | None = int(round(th * cfg.cells / (2 * math.pi)))
+        else:
+            mode = None if case.mode is None else int(case.mode)
         root, th, gap = predicted_root(cfg, mode)
         T = case.T if case.T is not None else run_length(root.real)
         t0 = fit_start * T
@@ -286,8 +288,8 @@ def growth_rate_comparison(cases: Sequence[CrossvalCase], amplitude: float = 1e-
     results = simulate_ensemble([r for p in plans for r in p[6]], progress=progress)
     rows = []
     for i, (case, mode, th, root, T, window, runs) in enumerate(plans):
-        raw = tuple(fit_growth_rate(res.t, perturbation_norm(res), window)
-                    for res in results[2 * i: 2 * i + 2])
+        coarse, fine = (fit_growth_rate(res.t, perturbation_norm(res), window) for res in results[2 * i: 2 * i + 2])
+        raw = (coarse, fine)
         measured = 2 * raw[1] - raw[0]
         rows.append(GrowthComparison(case.name, case.config.vehicles, mode, th, complex(root), measured, raw,
                                      runs[0].dt, T, window, rtol, atol))
@@ -311,7 +313,8 @@ def default_cases(vehicles: int = 40, quick: bool = False) -> list[CrossvalCase]
     quick : bool
         The subset the tests run (one case per kind).
     """
-    rows = [  # name, connection, cell, delay, a, mode ("auto" / None = random)
+    rows: list[tuple[str, Connection, str, float, float, int | str | None]] = [
+        # name, connection, cell, delay, a, mode ("auto" / None = random)
         ("OVM-like N=1", "none", "1", 0.0, 0.6, "auto"),
         ("none N=4", "none", "4", 0.0, 0.6, "auto"),
         ("none N=8", "none", "8", 0.0, 0.6, "auto"),

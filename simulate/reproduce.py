@@ -113,7 +113,7 @@ def scenario_summary(names: Sequence[str] | None = None, seeds: Sequence[int] = 
     k = len(seeds)
     for i, n in enumerate(names):
         ms = [r.metrics for r in res[i * k:(i + 1) * k]]
-        times = [m.settling_time for m in ms if m.settled]
+        times = [m.settling_time for m in ms if m.settled and m.settling_time is not None]
         rows.append(ScenarioRow(n, _figure_of(n), linear_prediction(scs[n]), k, sum(m.settled for m in ms),
                                 float(np.median(times)) if times else None,
                                 float(max(m.final_spread for m in ms)), int(sum(m.collisions for m in ms)),

@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -196,13 +197,12 @@ def default(name: str) -> Any:
 class _DeprecatedFlag(argparse.Action):
     """Stores like the new flag and says once, on stderr, which flag replaces the old one."""
 
-    def __init__(self, option_strings, dest, new_flag: str = "", inner: type[argparse.Action] | None = None,
-                 **kw):
+    def __init__(self, option_strings: Sequence[str], dest: str, new_flag: str = "", **kw: Any) -> None:
         self.new_flag = new_flag
-        self.inner = inner or argparse._StoreAction
         super().__init__(option_strings, dest, **kw)
 
-    def __call__(self, parser, namespace, values, option_string=None):
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
         print(f"{parser.prog}: warning: {option_string} is deprecated and will be removed in the next "
               f"release; use {self.new_flag}", file=sys.stderr)
         setattr(namespace, self.dest, self.const if self.nargs == 0 else values)
@@ -223,7 +223,7 @@ def add_option(group: Any, name: str, *, default: Any = ..., shown_default: Any 
     kw.setdefault("help", opt.help_text(shown))
     if opt.choices is not None and "choices" not in kw and kw.get("action") is None:
         kw["choices"] = opt.choices
-    action = group.add_argument(opt.flag, dest=name, default=stored, **kw)
+    action: argparse.Action = group.add_argument(opt.flag, dest=name, default=stored, **kw)
     for old in opt.deprecated:
         add_deprecated_alias(group, old, opt.flag, name,
                              **{k: kw[k] for k in ("type", "nargs", "metavar", "choices") if k in kw})
@@ -233,7 +233,9 @@ def add_option(group: Any, name: str, *, default: Any = ..., shown_default: Any 
 def add_deprecated_alias(group: Any, old: str, new: str, dest: str, **kw: Any) -> argparse.Action:
     """Accept ``old`` like ``new`` for one more release: hidden from ``--help``, a warning line on
     stderr when used. ``kw`` (``nargs``, ``type``, ...) as for ``new``."""
-    return group.add_argument(old, dest=dest, action=_DeprecatedFlag, new_flag=new, help=argparse.SUPPRESS, **kw)
+    action: argparse.Action = group.add_argument(old, dest=dest, action=_DeprecatedFlag, new_flag=new,
+                                                 help=argparse.SUPPRESS, **kw)
+    return action
 
 
 def parse_ovf(tokens: Any, flag: str = "--ovf") -> tuple[float, float, float]:
@@ -258,11 +260,12 @@ def parse_ovf(tokens: Any, flag: str = "--ovf") -> tuple[float, float, float]:
         which = "finite numbers" if len(vals) == 3 else "numbers"
         raise ValueError(f"{flag} {' '.join(tokens)!r}: expected three {which} h_s h_f v_f, "
                          "e.g. 7 37 20 or 7,37,20")
-    return vals  # type: ignore[return-value]
+    return vals[0], vals[1], vals[2]
 
 
 class _OvfAction(argparse.Action):
-    def __call__(self, parser, namespace, values, option_string=None):
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
         try:
             setattr(namespace, self.dest, parse_ovf(values, option_string or "--ovf"))
         except ValueError as exc:
@@ -278,7 +281,8 @@ def add_ovf(group: Any, **kw: Any) -> argparse.Action:
 class _FormatAction(argparse.Action):
     """``--format``; the old spelling ``table`` (of ``stabmap``) still means ``text``."""
 
-    def __call__(self, parser, namespace, values, option_string=None):
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
         if values == "table":
             print(f"{parser.prog}: warning: --format table is deprecated and will be removed in the next "
                   "release; use --format text", file=sys.stderr)
@@ -289,9 +293,10 @@ class _FormatAction(argparse.Action):
 def add_format(group: Any, formats: tuple[str, ...] = ("text", "json"), legacy_table: bool = False) -> argparse.Action:
     """``--format {text,csv,json}`` (a subset of :data:`FORMATS`), default ``text``."""
     choices = tuple(f for f in FORMATS if f in formats)
-    return group.add_argument("--format", choices=choices + (("table",) if legacy_table else ()),
+    action: argparse.Action = group.add_argument("--format", choices=choices + (("table",) if legacy_table else ()),
                               default="text", action=_FormatAction, metavar="{" + ",".join(choices) + "}",
                               help="output format [text]")
+    return action
 
 
 def add_quiet(group: Any, legacy_no_progress: bool = False) -> None:

@@ -8,9 +8,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 import sympy as sp
+from numpy.typing import ArrayLike
 
 from .symbols import h as _h
 
@@ -31,8 +33,8 @@ class OptimalVelocity:
 
     expression: sp.Expr
     name: str = "V"
-    _V: Callable = field(init=False, repr=False, compare=False)
-    _dV: Callable = field(init=False, repr=False, compare=False)
+    _V: Callable[[np.ndarray], Any] = field(init=False, repr=False, compare=False)
+    _dV: Callable[[np.ndarray], Any] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_V", sp.lambdify(_h, self.expression, "numpy"))
@@ -41,15 +43,15 @@ class OptimalVelocity:
         modules = [{"Heaviside": lambda x, h0=0.5: np.heaviside(x, h0)}, "numpy"]
         object.__setattr__(self, "_dV", sp.lambdify(_h, sp.diff(self.expression, _h), modules))
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[type, tuple[Any, ...]]:
         # rebuilt from the constructor's fields: the lambdified functions do not pickle
         return (type(self), tuple(getattr(self, f.name) for f in fields(self) if f.init))
 
-    def __call__(self, headway):
+    def __call__(self, headway: ArrayLike) -> np.ndarray:
         """``V(h)`` in m/s (NumPy broadcasting)."""
         return np.asarray(self._V(np.asarray(headway, dtype=float)), dtype=float) + 0.0
 
-    def derivative(self, headway):
+    def derivative(self, headway: ArrayLike) -> np.ndarray:
         """``V'(h)`` in 1/s (NumPy broadcasting)."""
         hw = np.asarray(headway, dtype=float)
         return np.broadcast_to(np.asarray(self._dV(hw), dtype=float), hw.shape) + 0.0

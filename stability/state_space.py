@@ -37,7 +37,8 @@ from .arrangement import Arrangement
 from .delays import DelayMethod
 from .linear import LinearRing
 from .platoon import PlatoonModel
-from .string_stability import DEFAULT_PADE, OpenString, as_arrangement, as_model, check_count, check_index, check_point
+from .string_stability import DEFAULT_PADE, OpenString
+from .string_stability._validators import as_arrangement, as_model, check_count, check_index, check_point
 
 if TYPE_CHECKING:
     import control
