@@ -94,14 +94,12 @@ def mixed_autonomy_table(h: float = 22.0, a: float = 0.6, a_max: float = 5.0,
     for k, name in enumerate(todo):
         arr = arrs[name]
         iv = stable_intervals(model, arr, h, a_max, samples=samples, tol=1e-7)
-        crit = iv[-1][0] if iv and iv[-1][1] is None else None
         spread = None
         if permutations and len(set(pl.size for pl in arr.platoons)) > 1:
             spread = order_check(model, arr, h, a, permutations=permutations).max_spectrum_difference
         rows.append(MixedRow(name, arr.label, arr.hdv_count,
                              _multiset(arr), growth_rate(model, arr, h, a),
-                             [[float(lo), None if hi is None else float(hi)] for lo, hi in iv],
-                             None if crit is None else float(crit), spread, PAPER.get(name, "")))
+                             iv.to_json(), iv.critical_a, spread, PAPER.get(name, "")))
         if progress is not None:
             progress((k + 1) / len(todo))
     return rows

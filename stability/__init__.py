@@ -29,6 +29,7 @@ _EXPORTS = {
     "theorem2": "criteria", "wilson_ward": "criteria",
     "DelayMethod": "delays",
     "Equilibrium": "equilibrium", "equilibrium": "equilibrium",
+    "StableIntervals": "intervals",
     "Couplings": "linear", "DelaySystem": "linear", "LinearRing": "linear",
     "StabilityMap": "maps", "stability_map": "maps",
     "fvdm": "models", "idm": "models", "load_model": "models", "model_from_expression": "models",
@@ -37,7 +38,7 @@ _EXPORTS = {
     "CosineOVF": "ovf", "OptimalVelocity": "ovf", "TanhOVF": "ovf",
     "CONNECTIONS": "options", "OPTIONS": "options",
     "PlatoonModel": "platoon", "Term": "platoon", "VehicleLaw": "platoon",
-    "mode_roots": "roots", "rightmost_root": "roots", "ring_modes": "roots",
+    "mode_roots": "roots", "rightmost_root": "roots", "ring_modes": "roots", "spectrum": "roots",
     "pade_realization": "state_space", "ring_state_space": "state_space",
     "string_state_space": "state_space",
     "OpenString": "string_stability", "PeakGain": "string_stability",
@@ -77,6 +78,7 @@ if TYPE_CHECKING:  # the names as static analysers and IDEs see them
     )
     from .delays import DelayMethod as DelayMethod
     from .equilibrium import Equilibrium as Equilibrium, equilibrium as equilibrium
+    from .intervals import StableIntervals as StableIntervals
     from .linear import Couplings as Couplings, DelaySystem as DelaySystem, LinearRing as LinearRing
     from .maps import StabilityMap as StabilityMap, stability_map as stability_map
     from .models import (
@@ -90,7 +92,12 @@ if TYPE_CHECKING:  # the names as static analysers and IDEs see them
     from .options import CONNECTIONS as CONNECTIONS, OPTIONS as OPTIONS
     from .ovf import CosineOVF as CosineOVF, OptimalVelocity as OptimalVelocity, TanhOVF as TanhOVF
     from .platoon import PlatoonModel as PlatoonModel, Term as Term, VehicleLaw as VehicleLaw
-    from .roots import mode_roots as mode_roots, rightmost_root as rightmost_root, ring_modes as ring_modes
+    from .roots import (
+        mode_roots as mode_roots,
+        rightmost_root as rightmost_root,
+        ring_modes as ring_modes,
+        spectrum as spectrum,
+    )
     from .state_space import (
         pade_realization as pade_realization,
         ring_state_space as ring_state_space,

@@ -10,18 +10,27 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .arrangement import Arrangement
-from .criteria import (LongWaveCriterion, has_symbolic_longwave, longwave_coefficients, positive_intervals,
-                       printed_criterion, wilson_ward_critical)
+from .criteria import (
+    LongWaveCriterion,
+    has_symbolic_longwave,
+    longwave_coefficients,
+    positive_intervals,
+    printed_criterion,
+    wilson_ward_critical,
+)
 from .delays import DelayMethod
 from .intervals import StableIntervals
 from .linear import LinearRing
 from .neutral import NeutralSolver, StableSet
+from .options import default
 from .platoon import PlatoonModel
 from .roots import ring_modes
 
@@ -275,16 +284,20 @@ def _longwave_set(ring: LinearRing, h: float, a_max: float, method) -> list[tupl
     return positive_intervals(lambda x: longwave_coefficients(ring, h, x, method)[1], a_max, 200)
 
 
+#: The defaults of the parameter schema (every command shows the same ones).
+_A_MAX, _METHOD, _THETA_POINTS = default("a_max"), default("delay_method"), default("theta_points")
+
+
 def stability_map(
     model: PlatoonModel,
     arrangement: Arrangement,
-    delays: Sequence[float] = (0.0,),
+    delays: Sequence[float] | None = None,
     delay_bwd: float | None = None,
-    headways: Sequence[float] | None = None,
+    headways: ArrayLike | None = None,
     ring_vehicles: int | None = None,
-    a_max: float = 5.0,
-    method: DelayMethod | str = "exact",
-    theta_points: int = 64,
+    a_max: float = _A_MAX,
+    method: DelayMethod | str = _METHOD,
+    theta_points: int = _THETA_POINTS,
     progress: Callable[[str], None] | None = None,
 ) -> StabilityMap:
     """Exact stable intervals of ``a`` across headways, one curve per delay.
@@ -292,14 +305,15 @@ def stability_map(
     Parameters
     ----------
     model : PlatoonModel
-        Its ``delay`` and ``delay_bwd`` are replaced by each entry of ``delays`` (and by
-        ``delay_bwd`` if given, else the same value).
+        With ``delays``, its ``delay`` and ``delay_bwd`` are replaced by each entry of ``delays``
+        (and by ``delay_bwd`` if given, else the same value); without, it is mapped as it is.
     arrangement : Arrangement
         The repeating cell.
-    delays : sequence of float
-        Forward communication delays, s (one curve each).
+    delays : sequence of float, optional
+        Forward communication delays, s (one curve each); default: the model's own delays
+        (one curve).
     delay_bwd : float, optional
-        Backward delay for every curve; default equal to the forward delay.
+        Backward delay for every curve of ``delays``; default equal to the forward delay.
     headways : sequence of float, optional
         Equilibrium headways, m; default :func:`default_headways`.
     ring_vehicles : int, optional
@@ -343,8 +357,11 @@ def stability_map(
     printed = None
     curves = []
     notes: list[str] = []
-    for d in delays:
-        m = dataclasses.replace(model, delay=float(d), delay_bwd=delay_bwd)
+    if delays is None:  # the model as it is (a given delay_bwd replaces its own)
+        variants = [model if delay_bwd is None else dataclasses.replace(model, delay_bwd=delay_bwd)]
+    else:
+        variants = [dataclasses.replace(model, delay=float(d), delay_bwd=delay_bwd) for d in delays]
+    for m in variants:
         ring = LinearRing(m, arrangement)
         solver = NeutralSolver(ring, modes, a_max, method)
         sets: list[StableSet] = solver.solve(h)

@@ -170,21 +170,20 @@ class StabilityTask(PlatoonSweepTask):
         rows: dict[str, list] = {n: [] for n in names}
         for pt in grid.points(indices):
             model, cell, sp = self._point(pt)
-            a_max = pt["a_max"]
             rows["V_prime"].append(sp.slope)
             if "critical_a" in rows:
                 crit = sp.critical_a
                 rows["critical_a"].append(np.nan if crit is None else crit)
                 rows["n_intervals"].append(len(sp.stable_a))
-                rows["stable_lo"].append([lo for lo, _ in sp.stable_a])
-                rows["stable_hi"].append([a_max if hi is None else hi for _, hi in sp.stable_a])
+                ends = sp.stable_a.to_array()  # (lo, hi) per interval, hi = a_max for the open end
+                rows["stable_lo"].append(ends[:, 0].tolist())
+                rows["stable_hi"].append(ends[:, 1].tolist())
                 rows["unstable_roots_at_a_max"].append(sp.unstable_at_a_max)
                 rows["theorem"].append(np.nan if sp.theorem is None else sp.theorem)
                 rows["longwave"].append(np.nan if sp.longwave is None else sp.longwave)
             a = pt["a"]
             if "stable" in rows:
-                rows["stable"].append(any(lo < a < (a_max if hi is None else hi) or
-                                          (hi is None and a == a_max) for lo, hi in sp.stable_a))
+                rows["stable"].append(sp.stable_a.contains(a))
             if "growth_rate" in rows:
                 M = pt["ring_vehicles"]
                 modes = continuum_modes(pt["theta_points"]) if M is None else ring_modes(M // cell.size)

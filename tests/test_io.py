@@ -173,11 +173,11 @@ def short_run():
 
 
 def test_simulation_result_saves_exactly_at_its_path(tmp_path, short_run):
-    from simulate import load_npz
+    from simulate import SimulationResult
 
     assert short_run.save(tmp_path / "run.npz") == tmp_path / "run.npz"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.npz"]
-    assert load_npz(tmp_path / "run.npz")["x"].shape == short_run.x.shape
+    assert SimulationResult.load(tmp_path / "run.npz").x.shape == short_run.x.shape
     fifo = tmp_path / "pipe.npz"
     os.mkfifo(fifo)
     for bad, match in [(tmp_path / "run.txt", "ending in .npz"), (tmp_path, "is a folder"),

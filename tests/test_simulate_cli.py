@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simulate import load_npz
+from simulate import SimulationResult
 
 RINGSIM = [sys.executable, "-m", "simulate.cli"]
 ROOT = Path(__file__).resolve().parents[1]  # this checkout, whatever is installed
@@ -43,15 +43,15 @@ def test_json_output_and_npz_file(tmp_path):
         assert isinstance(summary[key], kind), key
     assert summary["settling_time"] is None or isinstance(summary["settling_time"], float)
     assert summary["parameters"]["delay"] == 0.35 and summary["parameters"]["seed"] == 3
-    data = load_npz(out)
-    assert data["t"].shape == (401,) and data["t"][-1] == pytest.approx(200.0)
+    res = SimulationResult.load(out)
+    assert res.t.shape == (401,) and res.t[-1] == pytest.approx(200.0)
     for key in ("x", "v", "headway"):
-        assert data[key].shape == (401, 120), key
-    assert np.all(np.diff(data["x"], axis=0) >= 0)
-    np.testing.assert_allclose(data["headway"][:, :-1], np.diff(data["x"], axis=1))
-    np.testing.assert_allclose(data["headway"][:, -1], data["x"][:, 0] + 2640.0 - data["x"][:, -1])
-    assert data["parameters"]["connection"] == "twoway" and data["parameters"]["T"] == 200.0
-    assert data["summary"]["collisions"] == summary["collisions"]
+        assert getattr(res, key).shape == (401, 120), key
+    assert np.all(np.diff(res.x, axis=0) >= 0)
+    np.testing.assert_allclose(res.headway[:, :-1], np.diff(res.x, axis=1))
+    np.testing.assert_allclose(res.headway[:, -1], res.x[:, 0] + 2640.0 - res.x[:, -1])
+    assert res.parameters()["connection"] == "twoway" and res.parameters()["T"] == 200.0
+    assert res.summary()["collisions"] == summary["collisions"]
     for name in ("headways", "speeds", "spacetime"):
         assert (tmp_path / f"fig-{name}.png").stat().st_size > 1000
 
@@ -183,7 +183,7 @@ def test_a_failed_output_leaves_every_target_as_it_was(tmp_path, capsys, monkeyp
     assert code == 0, err
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "fig-headways.png", "fig-spacetime.png", "fig-speeds.png", "run.npz"]
-    assert load_npz(out)["t"][-1] == 20.0
+    assert SimulationResult.load(out).t[-1] == 20.0
 
 
 def test_limits_are_lifted_by_force(capsys, monkeypatch):
