@@ -14,14 +14,20 @@ import math
 import numpy as np
 import pytest
 
-from stability.command import version
 from reference import FullSystem, full_jacobian
-
 from simulate.mixed import main, mixed_autonomy_table, paper_arrangements
 from simulate.scenarios import evenly_mixed, segregated
 from stability import LinearRing, PlatoonModel, parse_arrangement
-from stability.mixed import (growth_rate, loop_characteristic, order_check, permuted,
-                             ring_eigenvalues, ring_jacobian, stable_intervals)
+from stability.command import version
+from stability.mixed import (
+    growth_rate,
+    loop_characteristic,
+    order_check,
+    permuted,
+    ring_eigenvalues,
+    ring_jacobian,
+    stable_intervals,
+)
 from stability.roots import rightmost_root
 
 MIX = parse_arrangement("6x3,3,1x4,4,1x3")  # 32 vehicles, sizes {6, 4, 3, 1}

@@ -266,7 +266,7 @@ def test_stability_map_to_xarray_against_its_points_and_the_full_system(tmp_path
                 assert (np.isnan(float(at[name])) and val is None) or float(at[name]) == val
     # independently: the lowest boundary without delay is the first sign change of the full
     # 2M x 2M system's growth rate
-    for k, h in enumerate(hs):
+    for h in hs:
         _, _, edges = stable_intervals_full(model, arr, M, h, a_max)
         low = float(ds["lowest_boundary"].sel(delay=0.0, h=h))
         if edges:

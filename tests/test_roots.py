@@ -22,7 +22,7 @@ def test_exact_delay_roots_residual_and_argument_principle(conn, cell, delay):
         box = (-0.5, 0.6, -6.0, 6.0)
         inside = np.sum((r.roots.real > box[0]) & (r.roots.real < box[1])
                         & (r.roots.imag > box[2]) & (r.roots.imag < box[3]))
-        f = lambda z: ring.characteristic(z, theta, h, a)
+        f = lambda z, theta=theta: ring.characteristic(z, theta, h, a)
         assert count_roots(f, *box) == inside
 
 
