@@ -240,10 +240,7 @@ def plot_stability_map(sm: StabilityMap, ax=None, title: str | None = None, show
 
     Examples
     --------
-    >>> import matplotlib
-    >>> matplotlib.use("Agg")
-    >>> from stability import PlatoonModel, Arrangement
-    >>> from stability.maps import stability_map
+    >>> from stability import Arrangement, PlatoonModel, stability_map
     >>> sm = stability_map(PlatoonModel("none"), Arrangement.uniform(3), headways=[15.0, 22.0, 29.0])
     >>> ax = plot_stability_map(sm)
     >>> ax.get_xlabel()
