@@ -17,7 +17,7 @@ import warnings
 from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO, cast
 
 import numpy as np
 
@@ -28,6 +28,8 @@ from .metrics import Summary, ring_headways, speed_envelope
 
 if TYPE_CHECKING:  # xarray is imported where it is used: ``import simulate`` stays light
     import xarray
+
+    from stability.base import CarFollowingModel
 
 __all__ = ["SimulationResult", "load_npz", "NPZ_SUFFIXES"]
 
@@ -167,8 +169,9 @@ class SimulationResult:
         else:  # the JSON summary writes non-finite numbers as null
             summ = json.loads(str(arrays["summary"]))
             optional = ("settling_time", "nonfinite_time")
-            metrics = Summary(**{k: (math.nan if v is None and k not in optional else v)
-                                 for k, v in summ.items()})
+            kwargs: dict[str, Any] = {k: (math.nan if v is None and k not in optional else v)
+                                    for k, v in summ.items()}
+            metrics = Summary(**kwargs)
         return cls(config, int(parameters["seed"]), arrays["t"], arrays["x"], arrays["v"],
                    arrays["eq_headway"], float(arrays["eq_speed"]), metrics, arrays["final_x"],
                    arrays["final_v"], float(arrays["elapsed"]) if "elapsed" in arrays else 0.0)
@@ -260,7 +263,7 @@ def _flat_attrs(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _describe_base(base) -> dict[str, Any] | None:
+def _describe_base(base: CarFollowingModel) -> dict[str, Any] | None:
     """The base law as text that :func:`_base_from` reads back: the expression (with ``V(h)``
     where the law has an OVF template), the parameters and their symbols' assumptions, the OVF,
     the headway range, and the law itself (to check the reading); ``None`` for an OVF that is
@@ -283,19 +286,19 @@ def _describe_base(base) -> dict[str, Any] | None:
             "ovf": ovf, "headway_range": None if base.headway_range is None else list(base.headway_range)}
 
 
-def _exact_text(expr) -> str:
+def _exact_text(expr: Any) -> str:
     """``expr`` as text with every float written to full precision (``repr``: it reads back
     to the same double)."""
     from sympy.printing.str import StrPrinter
 
-    class Exact(StrPrinter):
-        def _print_Float(self, f):
+    class Exact(StrPrinter):  # type: ignore[misc]  # SymPy has no type information
+        def _print_Float(self, f: Any) -> str:
             return repr(float(f))
 
-    return Exact().doprint(expr)
+    return cast(str, Exact().doprint(expr))
 
 
-def _base_from(law: dict[str, Any]):
+def _base_from(law: dict[str, Any]) -> CarFollowingModel:
     """The base law of :func:`_describe_base`'s description, read by the whitelist parser
     (never evaluated as code), its parameters as the original symbols."""
     import sympy as sp
@@ -310,7 +313,9 @@ def _base_from(law: dict[str, Any]):
     syms = {k: sp.Symbol(k, **law["assumptions"][k]) for k in names}
     expr = expr.subs({s: syms[str(s)] for s in expr.free_symbols if str(s) in syms}, simultaneous=True)
     params = {syms[k]: float(x) for k, x in law["parameters"].items()}
-    hr = None if law["headway_range"] is None else tuple(map(float, law["headway_range"]))
+    # a (lo, hi) pair: _describe_base writes list(base.headway_range)
+    hr = cast("tuple[float, float] | None",
+              None if law["headway_range"] is None else tuple(map(float, law["headway_range"])))
     if law["ovf"] is None:
         return CarFollowingModel(expr, params, name=law["name"], headway_range=hr)
     spec = dict(law["ovf"])
@@ -319,7 +324,7 @@ def _base_from(law: dict[str, Any]):
                              template=expr, headway_range=hr)
 
 
-def _config_from(d: dict[str, Any], path) -> RingConfig:
+def _config_from(d: dict[str, Any], path: str | Path) -> RingConfig:
     """The :class:`RingConfig` of a file's ``config`` entry (see :meth:`SimulationResult.to_npz`)."""
     from stability import PlatoonModel, parse_arrangement
 

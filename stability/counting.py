@@ -137,7 +137,7 @@ def count_roots(func: Callable[[np.ndarray], np.ndarray], re_min: float, re_max:
     previous: int | None = None
     n = points
     while True:
-        z = _boundary(*bounds, n)
+        z = _boundary(bounds[0], bounds[1], bounds[2], bounds[3], n)
         f = np.asarray(func(z), dtype=complex)
         if f.shape != z.shape:
             raise ValueError(f"func returned shape {f.shape} for input of shape {z.shape}")

@@ -21,18 +21,21 @@ provided; they are computed independently and checked against each other in the 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
+from typing import Any, cast
 
 import numpy as np
 import sympy as sp
+from numpy.typing import ArrayLike
 
 from .arrangement import Arrangement
 from .base import CarFollowingModel
 from .delays import DelayMethod
 from .intervals import StableIntervals
 from .linear import LinearRing
-from .platoon import PlatoonModel
+from .platoon import Connection, DelayTarget, PlatoonModel
 from .symbols import Vp, a, lam, p, tau_b, tau_f, tau_r
 
 __all__ = [
@@ -42,7 +45,7 @@ __all__ = [
 ]
 
 
-def theorem1(N: int, slope):
+def theorem1(N: int, slope: ArrayLike) -> np.ndarray:
     """Theorem 1 as printed: no connection, identical platoons of size ``N``:
     stable if ``a > 2 N V'(h) / ((N - 1)^2 + 1)``.
 
@@ -54,7 +57,7 @@ def theorem1(N: int, slope):
     return 2 * N * np.asarray(slope, dtype=float) / ((N - 1) ** 2 + 1)
 
 
-def theorem2(N: int, slope, p: float, delay: float):
+def theorem2(N: int, slope: ArrayLike, p: float, delay: float) -> np.ndarray:
     """Theorem 2 as printed: two-way connection, ``t_df = t_db = t_d``:
     stable if ``a > 2 V' / ((1 + 2p)(N - 2 t_d V'))``; ``inf`` where ``N <= 2 t_d V'``
     (the printed formula then admits no stable ``a``).
@@ -79,7 +82,7 @@ class PrintedCriterion:
     p: float
     delay: float
 
-    def __call__(self, slope):
+    def __call__(self, slope: ArrayLike) -> np.ndarray:
         if self.label.startswith("Theorem 1"):
             return theorem1(self.N, slope)
         if self.label.startswith("Bando"):
@@ -117,12 +120,14 @@ def printed_criterion(model: PlatoonModel, arrangement: Arrangement) -> PrintedC
 
 
 # -- derived long-wave criterion ---------------------------------------------------------------
-def _perturbation(P0, Pl, Pe, Pll, Ple, Pee, solve, nullvec):
+def _perturbation(P0: Any, Pl: Any, Pe: Any, Pll: Any, Ple: Any, Pee: Any,
+                  solve: Callable[[Any, Any, Any], Any], nullvec: Callable[[Any], Any]) -> tuple[Any, Any]:
     """Second-order perturbation of the translation branch; works for SymPy or NumPy matrices."""
     n = P0.shape[0]
     x0 = np.ones(n) if isinstance(P0, np.ndarray) else sp.ones(n, 1)
     w = nullvec(P0)
-    dot = (lambda u, M, x: u @ M @ x) if isinstance(P0, np.ndarray) else (lambda u, M, x: (u.T * M * x)[0, 0])
+    dot: Callable[[Any, Any, Any], Any] = ((lambda u, M, x: u @ M @ x) if isinstance(P0, np.ndarray)
+                                           else (lambda u, M, x: (u.T * M * x)[0, 0]))
     denom = dot(w, Pl, x0)
     lam1 = -dot(w, Pe, x0) / denom
     rhs = -(Pl * lam1 + Pe) @ x0 if isinstance(P0, np.ndarray) else -(Pl * lam1 + Pe) * x0
@@ -133,7 +138,7 @@ def _perturbation(P0, Pl, Pe, Pll, Ple, Pee, solve, nullvec):
     return lam1, lam2
 
 
-def _sympy_solve(P0, rhs, w):
+def _sympy_solve(P0: Any, rhs: Any, w: Any) -> Any:
     """Solve the singular system ``P0 x = rhs`` with the gauge ``x[0] = 0``."""
     n = P0.shape[0]
     drop = next(i for i in range(n) if w[i] != 0)  # a dependent equation
@@ -143,21 +148,21 @@ def _sympy_solve(P0, rhs, w):
     return sp.Matrix([0] + list(sol))
 
 
-def _sympy_nullvec(P0):
+def _sympy_nullvec(P0: Any) -> Any:
     ns = P0.T.nullspace()
     if len(ns) != 1:
         raise ValueError("the translation root is not simple (degenerate equilibrium)")
     return ns[0]
 
 
-def _numpy_solve(P0, rhs, w):
+def _numpy_solve(P0: np.ndarray, rhs: np.ndarray, w: np.ndarray) -> np.ndarray:
     x = np.linalg.lstsq(P0[:, 1:], rhs, rcond=None)[0]
     return np.concatenate(([0.0], x))
 
 
-def _numpy_nullvec(P0):
+def _numpy_nullvec(P0: np.ndarray) -> np.ndarray:
     u, s, vh = np.linalg.svd(P0.T)
-    return vh[-1].conj()
+    return cast(np.ndarray, vh[-1].conj())  # numpy types the SVD factors' rows as Any
 
 
 class LongWaveCriterion:
@@ -214,7 +219,7 @@ class LongWaveCriterion:
         return {p: v[p], tau_f: v[tau_f], tau_b: v[tau_b], tau_r: v[tau_r]}
 
     @cached_property
-    def _numeric(self):
+    def _numeric(self) -> tuple[Callable[[float, float], Any], list[Callable[[float], Any]]]:
         """``lambda_2(V', a)`` and the coefficients in ``a`` of its numerator and denominator
         (compiled once per model structure; the model's ``p`` and delays are arguments)."""
         m = self.model
@@ -258,7 +263,8 @@ class LongWaveCriterion:
 
 
 @lru_cache(maxsize=128)
-def _symbolic_expansion(connection, arrangement, base, delay_target, reaction, method):
+def _symbolic_expansion(connection: Connection, arrangement: Arrangement, base: CarFollowingModel,
+                        delay_target: DelayTarget, reaction: bool, method: DelayMethod) -> tuple[Any, Any]:
     """``(lambda_1, lambda_2)`` in the symbols ``a, V', p, tau_f, tau_b, tau_r``; cached, since
     the delay values only enter by substitution."""
     model = PlatoonModel(connection, base=base, delay_target=delay_target,
@@ -267,7 +273,7 @@ def _symbolic_expansion(connection, arrangement, base, delay_target, reaction, m
     eps = sp.Symbol("epsilon")
     M = ring.symbolic_mode_matrix(-sp.I * eps, method)
     at0 = {lam: 0, eps: 0}
-    d = lambda *v: sp.diff(M, *v).subs(at0) if v else M.subs(at0)
+    d: Callable[..., Any] = lambda *v: sp.diff(M, *v).subs(at0) if v else M.subs(at0)
     lam1, lam2 = _perturbation(d(), d(lam), d(eps), d(lam, lam), d(lam, eps), d(eps, eps),
                                _sympy_solve, _sympy_nullvec)
     return sp.simplify(lam1), sp.simplify(sp.expand(lam2))
@@ -277,7 +283,8 @@ _PARAMS = (p, tau_f, tau_b, tau_r)
 
 
 @lru_cache(maxsize=128)
-def _compiled(connection, arrangement, base, delay_target, reaction, method):
+def _compiled(connection: Connection, arrangement: Arrangement, base: CarFollowingModel, delay_target: DelayTarget,
+              reaction: bool, method: DelayMethod) -> tuple[Callable[..., Any], Callable[..., Any], Callable[..., Any]]:
     """NumPy functions of ``lambda_2`` and of its numerator/denominator coefficients in ``a``."""
     lam2 = sp.together(_symbolic_expansion(connection, arrangement, base, delay_target, reaction, method)[1])
     polys = [sp.Poly(sp.expand(part), a) for part in (sp.numer(lam2), sp.denom(lam2))]
@@ -336,7 +343,7 @@ def has_symbolic_longwave(base: CarFollowingModel) -> bool:
 
 
 # -- Wilson & Ward (2011) --------------------------------------------------------------------
-def wilson_ward(base: CarFollowingModel, headway, sensitivity):
+def wilson_ward(base: CarFollowingModel, headway: ArrayLike, sensitivity: ArrayLike) -> np.ndarray:
     """``f_v^2/2 - f_dv f_v - f_h`` at the steady state (``> 0``: long waves stable).
 
     Parameters
@@ -385,7 +392,7 @@ def wilson_ward_critical(base: CarFollowingModel, headway: float, a_max: float =
     return StableIntervals(iv, a_max).critical_a
 
 
-def positive_intervals(f, a_max: float, points: int) -> list[tuple[float, float]]:
+def positive_intervals(f: Callable[[float], float], a_max: float, points: int) -> list[tuple[float, float]]:
     """Intervals of ``(0, a_max]`` where the scalar function ``f(a) > 0``: sign changes on a
     geometric grid of ``points`` values from ``1e-6 a_max``, each refined by Brent's method.
 

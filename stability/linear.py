@@ -20,20 +20,20 @@ with a coupling matrix ``K`` that depends on neither the headway nor the sensiti
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
-from typing import Callable
+from functools import cache, cached_property
+from typing import Any, cast
 
 import numpy as np
 import sympy as sp
+from numpy.typing import ArrayLike
 
 from .arrangement import Arrangement
 from .delays import DelayMethod
 from .equilibrium import equilibrium, term_headways
 from .platoon import PlatoonModel, VehicleLaw
-from .symbols import lam as lam_sym
-from .symbols import p as p_sym
-from .symbols import tau_b, tau_f, tau_r, theta as theta_sym
+from .symbols import lam as lam_sym, p as p_sym, tau_b, tau_f, tau_r, theta as theta_sym
 
 __all__ = ["LinearRing", "DelaySystem", "Couplings", "F_h", "F_dv", "F_v"]
 
@@ -43,7 +43,7 @@ F_h, F_dv, F_v = sp.symbols("f_h f_Delta_v f_v")
 _VALUE_SYMBOLS = (p_sym, tau_f, tau_b, tau_r)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _state(kind: str, offset: int, lag: sp.Expr) -> sp.Symbol:
     """The symbol of a delayed state ``x_{i+offset}(t - lag)`` or ``v_{i+offset}(t - lag)``."""
     lagtxt = "t" if lag == 0 else f"t - {sp.sstr(lag)}"
@@ -54,11 +54,11 @@ def _state(kind: str, offset: int, lag: sp.Expr) -> sp.Symbol:
 class _LinearLaw:
     expression: sp.Expr
     #: (kind, offset, lag, term index, partial index, factor) per linear coupling
-    entries: tuple[tuple, ...]
-    numeric: Callable
+    entries: tuple[tuple[Any, ...], ...]
+    numeric: Callable[..., Any]
 
 
-@lru_cache(maxsize=None)
+@cache
 def _linearize_law(law: VehicleLaw, remote_only: bool, common_point: bool) -> _LinearLaw:
     """Linearize one vehicle law symbolically (cached: laws repeat around a ring)."""
     expr = sp.S.Zero
@@ -112,13 +112,13 @@ class DelaySystem:
     @property
     def dimension(self) -> int:
         """Size of the state ``u`` (``2n``)."""
-        return self.matrices[0].shape[0]
+        return int(self.matrices[0].shape[0])
 
-    def characteristic_matrix(self, lam) -> np.ndarray:
+    def characteristic_matrix(self, lam: ArrayLike) -> np.ndarray:
         """``lam I - sum_j B_j exp(-lam lags_j)``, batched over ``lam``."""
         lam = np.asarray(lam, dtype=complex)
         eye = np.eye(self.dimension)
-        out = lam[..., None, None] * eye
+        out: np.ndarray = lam[..., None, None] * eye
         for lag, B in zip(self.lags, self.matrices):
             out = out - np.exp(-lam * lag)[..., None, None] * B
         return out
@@ -187,7 +187,7 @@ class LinearRing:
         remote_only = self.model.delay_target == "remote"
         vals = self.model.values
         args = [vals[s] for s in _VALUE_SYMBOLS]
-        rows: list[tuple] = []
+        rows: list[tuple[Any, ...]] = []
         self._term_points: list[tuple[int, int]] = []
         for q, law in enumerate(self.laws):
             lin = _linearize_law(law, remote_only, self.common_point)
@@ -232,7 +232,8 @@ class LinearRing:
             return
         x = self._kind == 0
         dvm = (self._kind == 1) & (self._partial == 1)
-        key = lambda m: sorted(zip(self._row[m], self._col[m], self._shift[m], self._lag[m], self._factor[m]))
+        key: Callable[[np.ndarray], list[Any]] = lambda m: sorted(
+            zip(self._row[m], self._col[m], self._shift[m], self._lag[m], self._factor[m]))
         if key(x) != key(dvm) or np.any(self._partial[x] != 0):
             raise RuntimeError("internal: headway and relative-speed couplings differ")
 
@@ -297,7 +298,7 @@ class LinearRing:
                          self._kind.copy(), self._factor * pv[self._point, self._partial],
                          self.reaction_delay)
 
-    def coupling_matrix(self, lam, theta, method: DelayMethod | str = "exact") -> np.ndarray:
+    def coupling_matrix(self, lam: ArrayLike, theta: ArrayLike, method: DelayMethod | str = "exact") -> np.ndarray:
         """The coupling matrix ``K(lambda, theta)`` (common-point case).
 
         ``lam`` and ``theta`` broadcast together; the result has their shape plus ``(n, n)``.
@@ -322,7 +323,7 @@ class LinearRing:
             K[..., self._row[e], self._col[e]] += w
         return K
 
-    def mode_matrix(self, lam, theta: float, h: float, a: float,
+    def mode_matrix(self, lam: ArrayLike, theta: float, h: float, a: float,
                     method: DelayMethod | str = "exact", partials: np.ndarray | None = None,
                     absolute: bool = False) -> np.ndarray:
         """``P(lambda, theta)`` at headway ``h`` and sensitivity ``a``, batched over ``lam``.
@@ -348,13 +349,14 @@ class LinearRing:
                 P = P - mag(w)[..., None, None] * mag(M)
         P = mag(method.factor(lam, self.reaction_delay))[..., None, None] * P
         if absolute:
-            return (np.abs(lam) ** 2)[..., None, None] * np.eye(self.n) - P
-        return P + (lam**2)[..., None, None] * np.eye(self.n)
+            # numpy types arithmetic on untyped arrays as Any
+            return cast(np.ndarray, (np.abs(lam) ** 2)[..., None, None] * np.eye(self.n) - P)
+        return cast(np.ndarray, P + (lam**2)[..., None, None] * np.eye(self.n))
 
-    def characteristic(self, lam, theta: float, h: float, a: float,
+    def characteristic(self, lam: ArrayLike, theta: float, h: float, a: float,
                        method: DelayMethod | str = "exact") -> np.ndarray:
         """The characteristic function ``det P(lambda, theta)``, batched over ``lam``."""
-        return np.linalg.det(self.mode_matrix(lam, theta, h, a, method))
+        return cast(np.ndarray, np.linalg.det(self.mode_matrix(lam, theta, h, a, method)))  # numpy: Any
 
     def delay_system(self, theta: float, h: float, a: float) -> DelaySystem:
         """Mode ``theta`` as a first-order delay system in ``u = (xi, xi')`` (exact delays)."""

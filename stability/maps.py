@@ -12,7 +12,7 @@ import dataclasses
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -36,6 +36,8 @@ from .roots import ring_modes
 
 if TYPE_CHECKING:  # xarray is imported where it is used: ``import stability`` stays light
     import xarray
+
+    from .base import CarFollowingModel
 
 __all__ = ["StabilityPoint", "NeutralCurve", "StabilityMap", "stability_map", "continuum_modes",
            "default_headways", "check_headways"]
@@ -73,7 +75,7 @@ class StabilityPoint:
         (:attr:`StableIntervals.critical_a <stability.intervals.StableIntervals.critical_a>`)."""
         return self.stable_a.critical_a
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Plain data (the JSON output of ``stabmap``)."""
         return {"h": self.h, "V_prime": self.slope,
                 "stable_a": self.stable_a.to_json(),
@@ -90,7 +92,7 @@ class NeutralCurve:
     delay_bwd: float
     points: list[StabilityPoint]
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Plain data (the JSON output of ``stabmap``)."""
         return {"delay": self.delay, "delay_bwd": self.delay_bwd,
                 "points": [pt.to_dict() for pt in self.points]}
@@ -119,7 +121,7 @@ class StabilityMap:
         """``"continuum"`` or the ring's size, for reports."""
         return "continuum" if self.ring_vehicles is None else f"ring of {self.ring_vehicles} vehicles"
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Plain data (the JSON output of ``stabmap``)."""
         m = self.model
         return {
@@ -141,7 +143,7 @@ class StabilityMap:
             "curves": [c.to_dict() for c in self.curves],
         }
 
-    def to_json(self, **kw) -> str:
+    def to_json(self, **kw: Any) -> str:
         """The :meth:`to_dict` data as JSON."""
         return json.dumps(self.to_dict(), **kw)
 
@@ -175,7 +177,7 @@ class StabilityMap:
             raise ValueError("the curves of the map are over different headways")
         D, H = len(self.curves), len(hs)
         width = max((len(pt.stable_a) for c in self.curves for pt in c.points), default=0)
-        num = lambda x: np.nan if x is None else float(x)
+        num: Callable[[float | None], float] = lambda x: np.nan if x is None else float(x)
         f = {k: np.full((D, H), np.nan) for k in ("critical_a", "lowest_boundary", "theorem", "longwave",
                                                    "wilson_ward")}
         lo, hi = np.full((D, H, width), np.nan), np.full((D, H, width), np.nan)
@@ -224,7 +226,7 @@ class StabilityMap:
             "h": ("h", np.array(hs, dtype=float), {"long_name": "equilibrium headway", "units": "m"}),
             "interval": ("interval", np.arange(width), {"long_name": "interval number"}),
         }
-        attrs = {}
+        attrs: dict[str, Any] = {}
         for key, val in self.to_dict().items():
             if key == "curves":
                 continue
@@ -243,7 +245,7 @@ def _version() -> str:
         return "unknown"
 
 
-def check_headways(base, h) -> None:
+def check_headways(base: CarFollowingModel, h: ArrayLike) -> None:
     """Refuse headways without a usable steady state: not finite, or where the optimal velocity
     function is flat (``V'(h) = 0``: no restoring force, a degenerate equilibrium).
 
@@ -278,7 +280,7 @@ def continuum_modes(points: int = 64) -> np.ndarray:
     return np.concatenate(([0.0], np.pi * (k / points) ** 2))
 
 
-def _longwave_set(ring: LinearRing, h: float, a_max: float, method) -> list[tuple[float, float]]:
+def _longwave_set(ring: LinearRing, h: float, a_max: float, method: DelayMethod) -> list[tuple[float, float]]:
     """Intervals of ``(0, a_max]`` where ``lambda_2 > 0``, from the numeric expansion
     (cells too large for the symbolic route)."""
     return positive_intervals(lambda x: longwave_coefficients(ring, h, x, method)[1], a_max, 200)
@@ -408,7 +410,8 @@ def stability_map(
                         printed.label if printed else None, notes)
 
 
-def _disagreements(label, kind, model, points, a_max, value) -> list[str]:
+def _disagreements(label: str | None, kind: str, model: PlatoonModel, points: list[StabilityPoint], a_max: float,
+                   value: Callable[[StabilityPoint], float | None]) -> list[str]:
     """Notes where a closed-form criterion and the exact lower boundary differ (rel. > 1e-6)."""
     if label is None:
         return []
@@ -422,13 +425,13 @@ def _disagreements(label, kind, model, points, a_max, value) -> list[str]:
     if not diffs:
         return []
     h, exact, closed = max(diffs, key=lambda d: abs((d[1] or a_max) - (d[2] or a_max)))
-    fmt = lambda x: f"{x:.4g}" if x is not None else f"none in (0, {a_max:g}]"
+    fmt: Callable[[float | None], str] = lambda x: f"{x:.4g}" if x is not None else f"none in (0, {a_max:g}]"
     return [f"delay {model.tau_f:g} s: the {label} ({kind}) differs from the exact boundary at "
             f"{len(diffs)} of {len(points)} headways; largest at h = {h:g} m: exact {fmt(exact)}, "
             f"{kind} {fmt(closed)}"]
 
 
-def _refine_envelope(solver: NeutralSolver, st: StableSet, modes, a_max) -> StableIntervals:
+def _refine_envelope(solver: NeutralSolver, st: StableSet, modes: np.ndarray, a_max: float) -> StableIntervals:
     """Continuum: move each boundary to the extreme of its crossing branch between grid angles.
 
     A lower end (roots leave the right half-plane as ``a`` grows) is the largest crossing ``a``
@@ -454,7 +457,8 @@ def _refine_envelope(solver: NeutralSolver, st: StableSet, modes, a_max) -> Stab
     return StableIntervals(out, a_max)
 
 
-def _longwave(model, arrangement, ring, method) -> LongWaveCriterion | None:
+def _longwave(model: PlatoonModel, arrangement: Arrangement, ring: LinearRing,
+              method: DelayMethod) -> LongWaveCriterion | None:
     """The symbolic long-wave criterion where it is affordable (common point, small cell)."""
     # the symbolic expansion of mixed two-way or front cells can take minutes (simplification)
     mixed_connected = not arrangement.is_uniform and model.connection in ("front", "twoway")

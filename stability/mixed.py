@@ -79,7 +79,7 @@ def ring_jacobian(model: PlatoonModel, arrangement: Arrangement, h: float, a: fl
     J = np.zeros((2 * M, 2 * M))
     J[:M, M:] = np.eye(M)
     weights = [[(float(t.weight.subs(vals)), t.offset) for t in law.terms] for law in laws]
-    partials: dict[float, tuple[float, float, float]] = {}
+    partials: dict[float, tuple[float, ...]] = {}  # (f_h, f_dv, f_v) per headway
     for i in range(M):
         for w, off in weights[i % n]:
             j = (i + off) % M

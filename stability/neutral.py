@@ -43,14 +43,15 @@ assumed about monotonicity, and an independent certificate of every answer:
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import dataclasses
-
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .delays import DelayMethod
 from ._kernels import branch_scan, match_branches, phase_steps
+from .delays import DelayMethod
 from .intervals import StableIntervals
 from .linear import LinearRing
 from .roots import matrix_polynomial_roots
@@ -114,7 +115,7 @@ class StableSet:
         return self.intervals.critical_a
 
 
-def _newton_update(g, gw, ga):
+def _newton_update(g: np.ndarray, gw: np.ndarray, ga: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Newton step ``(d omega, d sigma)`` for the complex equation ``g(omega, sigma) = 0`` in two
     real unknowns, from ``g`` and its partial derivatives."""
     with np.errstate(all="ignore"):
@@ -122,7 +123,7 @@ def _newton_update(g, gw, ga):
         return (-g.real * ga.imag + ga.real * g.imag) / det, (-gw.real * g.imag + gw.imag * g.real) / det
 
 
-def _wrap(x):
+def _wrap(x: np.ndarray) -> np.ndarray:
     """Phase differences to ``[-pi, pi]``."""
     return x - 2 * np.pi * np.rint(x / (2 * np.pi))
 
@@ -157,7 +158,7 @@ class NeutralSolver:
     2.09296
     """
 
-    def __init__(self, ring: LinearRing, modes, a_max: float,
+    def __init__(self, ring: LinearRing, modes: ArrayLike, a_max: float,
                  method: DelayMethod | str = "exact", omega_step: float | None = None,
                  certify: bool = True) -> None:
         if not (np.isfinite(a_max) and a_max > 0):
@@ -182,7 +183,7 @@ class NeutralSolver:
         #: the scan variable sigma = a^(1/k) and its upper end
         self._s_max = self.a_max ** (1.0 / self._k)
         self.omega_step = omega_step
-        self._kappa_memo: dict = {}
+        self._kappa_memo: dict[tuple[object, ...], np.ndarray] = {}
         self.certify = bool(certify)
         self._real_mode = np.isclose(self.modes, 0.0) | np.isclose(self.modes, np.pi)
         self._tau = max(ring.lags) + ring.reaction_delay
@@ -207,7 +208,7 @@ class NeutralSolver:
         P = np.polynomial.polynomial
         worst = 0.0
         for i in range(r.n):
-            rhs = np.zeros(1)
+            rhs: np.ndarray = np.zeros(1)
             for e in np.flatnonzero(cp.row == i):
                 term = mag[e] * (np.array([0.0, 1.0]) if cp.order[e] else np.ones(1))
                 if taylor and cp.lag[e]:
@@ -236,21 +237,21 @@ class NeutralSolver:
             vals = np.stack([np.stack(base.partials(h, s ** self._k), axis=-1)[:, None, :] for s in nodes])
         else:
             vals = np.stack([np.array([self.ring.partial_values(x, s ** self._k) for x in h]) for s in nodes])
-        coef = np.linalg.solve(np.vander(nodes, increasing=True), vals.reshape(nodes.size, -1))
+        coef: np.ndarray = np.linalg.solve(np.vander(nodes, increasing=True), vals.reshape(nodes.size, -1))
         coef = np.moveaxis(coef.reshape(vals.shape), 0, -1)
         # the interpolation leaves rounding (~1e-16) where a coefficient is exactly 0, e.g. the
         # a-free part of the OVM's partials; left in, it makes spurious crossings at a ~ 1e-16
         scale = np.abs(coef).max(axis=-1, keepdims=True)
         return np.where(np.abs(coef) > 1e-12 * scale, coef, 0.0)
 
-    def _at(self, C: np.ndarray, s) -> np.ndarray:
+    def _at(self, C: np.ndarray, s: ArrayLike) -> np.ndarray:
         """Partials at ``sigma = s``: a scalar, or one value per row of ``C`` (candidates)."""
         s = np.asarray(s, dtype=float)
         powers = s[..., None] ** np.arange(C.shape[-1])
         return C @ powers if s.ndim == 0 else np.einsum("npjm,nm->npj", C, powers)
 
     # -- per-mode factors ------------------------------------------------------------------------
-    def _kappa(self, theta: float, lam: np.ndarray) -> np.ndarray:
+    def _kappa(self, theta: float | np.ndarray, lam: np.ndarray) -> np.ndarray:
         """Eigenvalues of ``K(lam, theta)``, shape ``lam.shape + (n,)``. Without communication
         lags ``K`` does not depend on ``lam``: one eigendecomposition per mode serves every
         point. Those along a counting path are kept, since every certification pass walks the
@@ -260,7 +261,7 @@ class NeutralSolver:
             th = np.broadcast_to(np.asarray(theta, dtype=float), lam.shape)
             out = np.empty(lam.shape + (self.ring.n,), dtype=complex)
             for t in np.unique(th):
-                key = ("constant", float(t))
+                key: tuple[object, ...] = ("constant", float(t))
                 if key not in self._kappa_memo:
                     self._kappa_memo[key] = np.linalg.eigvals(self.ring.coupling_matrix(0.0, float(t), self.method))
                 out[th == t] = self._kappa_memo[key]
@@ -274,7 +275,8 @@ class NeutralSolver:
             self._kappa_memo[key] = np.linalg.eigvals(self.ring.coupling_matrix(lam, theta, self.method))
         return self._kappa_memo[key]
 
-    def _factors(self, lam, kappa, c0, c1):
+    def _factors(self, lam: np.ndarray, kappa: np.ndarray, c0: np.ndarray,
+                 c1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Fast path: ``F_j = num_j - a den_j`` at points ``lam`` (``c0``, ``c1`` given per
         point), shape ``(points, n)``; the grid-wide version is the compiled kernel."""
         Dr = self.method.factor(lam, self.ring.reaction_delay)[:, None]
@@ -284,7 +286,7 @@ class NeutralSolver:
         den = Dr * (c1[..., 2] * L + (c1[..., 0] + c1[..., 1] * L) * k)
         return num, den
 
-    def _branches_generic(self, theta, lam, C):
+    def _branches_generic(self, theta: float, lam: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Generic path: ``P = P0 + a P1`` per row of ``C``; branch values ``a_j = eig(-P1^{-1} P0)``."""
         r = self.ring
         P0 = np.array([r.mode_matrix(lam, theta, 0.0, 0.0, self.method, partials=c[..., 0]) for c in C])
@@ -292,7 +294,8 @@ class NeutralSolver:
                        for c in C])
         return P0, Pa - P0
 
-    def _branches_polynomial(self, lam, Dr, kappa, C):
+    def _branches_polynomial(self, lam: np.ndarray, Dr: np.ndarray, kappa: np.ndarray,
+                             C: np.ndarray) -> np.ndarray:
         """Fast path, partials of degree ``d > 1`` in ``sigma``: the ``n d`` roots ``sigma_j`` of
         the factors ``lam^2 - D_r [f_v lam + (f_h + f_dv lam) kappa_j]``, shape ``(H, G, n d)``."""
         L, k, D = lam[None, :, None], kappa[None, :, :], Dr[None, :, None]
@@ -319,7 +322,8 @@ class NeutralSolver:
         return roots.reshape(q[0].shape[:2] + (-1,))
 
     # -- main ------------------------------------------------------------------------------------
-    def solve(self, h_values, progress=None) -> list[StableSet]:
+    def solve(self, h_values: ArrayLike,
+              progress: Callable[[int, int], object] | None = None) -> list[StableSet]:
         """Stable sets at each headway in ``h_values``, each certified by root counts.
 
         Parameters
@@ -352,7 +356,8 @@ class NeutralSolver:
             retry = [i for i in retry if not sets[i].certified]
         return [dataclasses.replace(sets[i], h=float(x)) for x, i in zip(h_all, np.ravel(inverse))]
 
-    def _solve_certified(self, h, C, fine: int, progress=None) -> list[StableSet]:
+    def _solve_certified(self, h: np.ndarray, C: np.ndarray, fine: int,
+                         progress: Callable[[int, int], object] | None = None) -> list[StableSet]:
         """One pass: crossings and anchor counts, intervals, then the counts that certify them."""
         R = self._radius(C)
         H = h.size
@@ -360,7 +365,7 @@ class NeutralSolver:
         anchor = np.zeros(H, dtype=int)
         resolved = np.ones(H, dtype=bool)
         s_top = np.full(H, self._s_max)
-        pending = []
+        pending: list[tuple[np.ndarray, ...]] = []
         for mi, theta in enumerate(self.modes):
             real = bool(self._real_mode[mi])
             w_lo = self._low_frequency(theta, C)
@@ -384,7 +389,8 @@ class NeutralSolver:
         both halves of the plane already)."""
         return 1 if self._real_mode[mi] else 2
 
-    def _certify(self, sets, h, C, R, resolved) -> list[StableSet]:
+    def _certify(self, sets: list[StableSet], h: np.ndarray, C: np.ndarray, R: float,
+                 resolved: np.ndarray) -> list[StableSet]:
         """Count roots (argument principle, every mode) at points just inside and just outside
         every reported end (relative ``1e-6``; near the bottom of an interval that starts at 0),
         and at the middles of the segments when nothing is stable; a count that differs from
@@ -473,7 +479,7 @@ class NeutralSolver:
         pos = np.union1d(geo, np.arange(1, count + 1) * (R / count))
         return pos if real else np.concatenate((-pos[::-1], pos))
 
-    def _evaluate(self, theta, omega, C):
+    def _evaluate(self, theta: float, omega: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Signs of every branch's ``Im a_j`` per grid point, and how fast the branches turn.
 
         Returns ``(signs, jump, data)``: ``signs`` of shape ``(H, G, n)`` changes where branch
@@ -509,7 +515,8 @@ class NeutralSolver:
         jump = np.maximum(np.abs(_wrap(np.diff(pa, axis=-1))), np.abs(_wrap(np.diff(pb, axis=-1)))).max(axis=0)
         return signs, jump, ab
 
-    def _scan(self, mi, theta, real, R, w_lo, C, fine):
+    def _scan(self, mi: int, theta: float, real: bool, R: float, w_lo: float, C: np.ndarray,
+              fine: int) -> tuple[np.ndarray, ...]:
         """Candidate crossings of mode ``theta``: sign changes of each branch's ``Im a_j`` on a
         grid refined wherever the factors' phases turn by more than ``pi / 8`` between points."""
         omega = self._omega_grid(R, real, w_lo, fine)
@@ -542,7 +549,8 @@ class NeutralSolver:
         cands = self._candidates(omega, hi_, g, left, right, branch)
         return (cands[0], np.full(cands[0].size, mi), *cands[1:])
 
-    def _mode_count(self, theta, real, R, w_lo, C, s) -> np.ndarray:
+    def _mode_count(self, theta: float, real: bool, R: float, w_lo: float, C: np.ndarray,
+                    s: np.ndarray) -> np.ndarray:
         """Roots of mode ``theta`` with ``Re lambda > 0`` per row, at ``sigma = s`` (per row);
         ``-1`` where the count did not resolve."""
         if self.method.kind == "taylor":
@@ -556,7 +564,8 @@ class NeutralSolver:
             return np.concatenate([self._mode_count(theta, real, R, w_lo, C[i:i + 1], s[i:i + 1])
                                    for i in range(C.shape[0])])
 
-    def _candidates(self, omega, hi, g, left, right, branch):
+    def _candidates(self, omega: np.ndarray, hi: np.ndarray, g: np.ndarray, left: tuple[np.ndarray, np.ndarray],
+                    right: tuple[np.ndarray, np.ndarray], branch: np.ndarray) -> tuple[np.ndarray, ...]:
         """Starting points for the refinement of each flagged interval ``[omega[g], omega[g+1]]``.
 
         ``left`` and ``right`` are ``(num, den)`` of the flagged branch at both ends (headway
@@ -589,7 +598,7 @@ class NeutralSolver:
         step = omega[g + 1] - omega[g]
         return hi[keep], om[keep], aa[keep], step[keep], branch[keep]
 
-    def _det(self, theta, lam, s, hi, C):
+    def _det(self, theta: np.ndarray, lam: np.ndarray, s: np.ndarray, hi: np.ndarray, C: np.ndarray) -> np.ndarray:
         """``det P(lam; sigma)`` for candidates (arrays over candidates; ``theta`` too)."""
         pv = self._at(C[hi], s)
         if self._fast:
@@ -598,7 +607,7 @@ class NeutralSolver:
             fh, fdv, fv = (pv[:, 0, k][:, None, None] for k in range(3))
             L = lam[:, None, None]
             P = L**2 * np.eye(self.ring.n) - Dr[:, None, None] * (fv * L * np.eye(self.ring.n) + (fh + fdv * L) * K)
-            return np.linalg.det(P)
+            return np.linalg.det(P)  # type: ignore[no-any-return]  # numpy types det of an untyped array as Any
         theta = np.broadcast_to(theta, lam.shape)
         out = np.empty(lam.shape, dtype=complex)
         for k in range(lam.size):
@@ -606,7 +615,8 @@ class NeutralSolver:
                                                          partials=pv[k])[0])
         return out
 
-    def _newton_terms(self, theta, om, aa, hi, C):
+    def _newton_terms(self, theta: np.ndarray, om: np.ndarray, aa: np.ndarray, hi: np.ndarray,
+                      C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``g = det P(i omega; sigma)`` and its partial derivatives (central differences)."""
         dw = 1e-7 * (1 + np.abs(om))
         da = 1e-7 * (1 + np.abs(aa))
@@ -615,11 +625,13 @@ class NeutralSolver:
         g = self._det(np.tile(theta, 5), 1j * w5, a5, np.tile(hi, 5), C).reshape(5, -1)
         return g[0], (g[1] - g[2]) / (2 * dw), (g[3] - g[4]) / (2 * da)
 
-    def _newton_step(self, theta, om, aa, hi, C):
+    def _newton_step(self, theta: np.ndarray, om: np.ndarray, aa: np.ndarray, hi: np.ndarray,
+                     C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One Newton step in ``(omega, sigma)`` on the complex equation ``det P(i omega; sigma) = 0``."""
         return _newton_update(*self._newton_terms(theta, om, aa, hi, C))
 
-    def _branch_terms(self, theta, om, aa, hi, C, kref):
+    def _branch_terms(self, theta: np.ndarray, om: np.ndarray, aa: np.ndarray, hi: np.ndarray, C: np.ndarray,
+                      kref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Branch ``j``'s own factor ``F_j = num_j - a den_j`` at ``(omega, a)`` and its partial
         derivatives, ``kappa_j`` being the eigenvalue of ``K(i omega)`` nearest to ``kref``
         (fast path, partials affine in ``a``). Following the branch keeps Newton's method on it
@@ -639,7 +651,8 @@ class NeutralSolver:
         F = (num - np.tile(aa, 3) * den).reshape(3, m)
         return F[0], (F[1] - F[2]) / (2 * dw), -den[:m], kap[:m]
 
-    def _refine(self, C, hi, mi, om0, aa0, grid_step, branch):
+    def _refine(self, C: np.ndarray, hi: np.ndarray, mi: np.ndarray, om0: np.ndarray, aa0: np.ndarray,
+                grid_step: np.ndarray, branch: np.ndarray) -> list[tuple[int, int, float, float, int]]:
         """Newton in ``(omega, sigma)`` for candidates of every mode: on the candidate's own
         branch factor on the fast affine path, else on ``det P(i omega; sigma) = 0``.
 
@@ -652,7 +665,7 @@ class NeutralSolver:
         kref = branch.copy()
         per_branch = self._fast and self._degree == 1
 
-        def terms(idx):
+        def terms(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             if per_branch:
                 F, Fw, Fa, kref[idx] = self._branch_terms(theta[idx], om[idx], aa[idx], hi[idx], C, kref[idx])
                 return F, Fw, Fa
@@ -700,7 +713,8 @@ class NeutralSolver:
         direction = direction * self._multiplicity(mi, om, aa, hi, C)
         return list(zip(hi.tolist(), mi.tolist(), om.tolist(), aa.tolist(), direction.tolist()))
 
-    def _multiplicity(self, mi, om, ss, hi, C) -> np.ndarray:
+    def _multiplicity(self, mi: np.ndarray, om: np.ndarray, ss: np.ndarray, hi: np.ndarray,
+                      C: np.ndarray) -> np.ndarray:
         """Number of branches through each crossing: repeated factors of ``det P`` (identical
         platoons in a cell) cross together."""
         out = np.ones(mi.size, dtype=int)
@@ -710,9 +724,9 @@ class NeutralSolver:
         num, den = self._factors(lam, self._kappa(self.modes[mi], lam), C[hi][..., 0], C[hi][..., 1])
         with np.errstate(all="ignore"):
             rel = np.abs(num - ss[:, None] * den) / (np.abs(num) + np.abs(ss[:, None] * den))
-        return np.maximum(1, np.sum(rel < 1e-6, axis=-1))
+        return np.maximum(1, np.sum(rel < 1e-6, axis=-1))  # type: ignore[no-any-return]  # numpy: Any
 
-    def _count(self, theta, real, R, w_lo, pv) -> np.ndarray:
+    def _count(self, theta: float, real: bool, R: float, w_lo: float, pv: np.ndarray) -> np.ndarray:
         """Roots with ``Re lambda > 0`` per row of partials ``pv``, by the argument principle.
 
         The path runs up the imaginary axis and back along the arc ``|lambda| = R`` in the right
@@ -730,7 +744,7 @@ class NeutralSolver:
         count[fin & (np.abs(winding + count) > 0.1)] = -1  # unresolved
         return count
 
-    def _count_path(self, real, R, w_lo) -> np.ndarray:
+    def _count_path(self, real: bool, R: float, w_lo: float) -> np.ndarray:
         """The counting contour: a uniform and a geometric grid on the imaginary axis (down to
         the problem's own low frequency, where roots of long waves cluster), and the arc.
 
@@ -753,7 +767,7 @@ class NeutralSolver:
         path = np.concatenate((1j * axis, R * np.exp(1j * phi)))
         return path if real else np.append(path, path[0])
 
-    def _count_polynomial(self, theta, C, s) -> np.ndarray:
+    def _count_polynomial(self, theta: float, C: np.ndarray, s: np.ndarray) -> np.ndarray:
         """Roots with ``Re lambda > 0`` per row from the eigenvalues of the matrix polynomial
         (first-order Taylor treatment, where the half-disk bound does not hold)."""
         pv = self._at(C, s)
@@ -766,7 +780,7 @@ class NeutralSolver:
             out[i] = int(np.sum(r.real > 0))
         return out
 
-    def _phase_change(self, theta, path, pv) -> tuple[np.ndarray, np.ndarray]:
+    def _phase_change(self, theta: float, path: np.ndarray, pv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Continuous change of ``arg det P`` along ``path`` for every row of partials ``pv``, and
         its value (modulo ``2 pi``) at the start; ``nan`` where it did not resolve.
 
@@ -796,7 +810,8 @@ class NeutralSolver:
                 return total, start
             pts = z0[:, None] + t[None, :] * (z1 - z0)[:, None]
             if self._fast:
-                sub, bad, ksub = self._factor_steps(theta, pts, k0, pv[hi])
+                # k0 is an array (not None) whenever self._fast
+                sub, bad, ksub = self._factor_steps(theta, pts, k0, pv[hi])  # type: ignore[arg-type]
             else:
                 ph = self._phase_points(theta, pts.ravel(), np.repeat(hi, t.size), pv).reshape(pts.shape)
                 sub = _wrap(np.diff(ph, axis=-1))
@@ -809,7 +824,7 @@ class NeutralSolver:
         total[np.unique(hi)] = np.nan  # unresolved rows
         return total, start
 
-    def _kappa_along(self, theta, path) -> np.ndarray:
+    def _kappa_along(self, theta: float, path: np.ndarray) -> np.ndarray:
         """Eigenvalues of ``K`` along a path, continued from point to point when ``K`` varies."""
         kappa = self._kappa(theta, path)
         if len(self.ring.lags) > 1:
@@ -819,7 +834,8 @@ class NeutralSolver:
             kappa = self._kappa_memo[key]
         return kappa
 
-    def _factor_steps(self, theta, pts, k0, pv):
+    def _factor_steps(self, theta: float, pts: np.ndarray, k0: np.ndarray,
+                      pv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Factor by factor, the phase steps along each row of points ``pts`` (shape ``(S, T)``)
         that starts where the eigenvalues are ``k0`` (ordered as on the path): the steps summed
         over factors, whether a factor turned by more than ``pi/4``, and the ordered eigenvalues.
@@ -843,7 +859,7 @@ class NeutralSolver:
             out = out - _wrap(np.diff(np.angle(pts), axis=-1))
         return out, (np.abs(step) > np.pi / 4).any(axis=-1), kappa
 
-    def _phase(self, theta, path, pv) -> np.ndarray:
+    def _phase(self, theta: float, path: np.ndarray, pv: np.ndarray) -> np.ndarray:
         """``arg det P`` with the partials ``pv`` of each row along ``path``, shape
         ``(rows, len(path))`` (generic path: the determinant of the mode matrix).
 
@@ -855,7 +871,7 @@ class NeutralSolver:
             phase[i] = np.angle(np.linalg.det(P))
         return phase if theta != 0.0 else phase - np.angle(path)[None, :]
 
-    def _phase_points(self, theta, lam, hi, pv) -> np.ndarray:
+    def _phase_points(self, theta: float, lam: np.ndarray, hi: np.ndarray, pv: np.ndarray) -> np.ndarray:
         """``arg det P`` (deflated at ``theta = 0``) at points ``lam`` for rows ``hi`` (generic path)."""
         phase = np.array([np.angle(np.linalg.det(self.ring.mode_matrix(
             lam[k:k + 1], theta, 0.0, 0.0, self.method, partials=pv[i])[0]))
@@ -885,7 +901,7 @@ class NeutralSolver:
 
         state = {"om": crossing.omega, "a": crossing.a}
 
-        def f(theta):
+        def f(theta: float) -> float:
             got = self.crossing_at(h, theta, state["om"], state["a"])
             if got is None:
                 return -sense * crossing.a
@@ -893,7 +909,7 @@ class NeutralSolver:
             return -sense * got[1]
 
         res = minimize_scalar(f, bounds=bracket, method="bounded", options={"xatol": 1e-10})
-        best = -sense * res.fun
+        best: float = -sense * res.fun
         return max(best, crossing.a) if sense > 0 else min(best, crossing.a)
 
     def _intervals(self, h: float, crossings: list[Crossing], anchor: int) -> StableSet:

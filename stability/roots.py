@@ -17,10 +17,11 @@ removed, never reported as neutral stability.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import scipy.linalg
+from numpy.typing import ArrayLike
 
 from .delays import DelayMethod
 from .linear import LinearRing
@@ -81,7 +82,7 @@ def residual(ring: LinearRing, lam: complex, theta: float, h: float, a: float,
     return float(s[-1] / scale) if scale > 0 else (0.0 if s[-1] == 0 else np.inf)
 
 
-def refine_root(ring: LinearRing, lam0, theta: float, h: float, a: float,
+def refine_root(ring: LinearRing, lam0: ArrayLike, theta: float, h: float, a: float,
                 method: DelayMethod | str = "exact", iterations: int = 60) -> np.ndarray:
     """Newton's method on ``det P(lambda)``, batched over starting points ``lam0``.
 
@@ -135,7 +136,7 @@ def matrix_polynomial_roots(C: np.ndarray) -> np.ndarray:
     A[(d - 1) * n :, :] = -np.concatenate(list(C[:d]), axis=1)
     B[(d - 1) * n :, (d - 1) * n :] = C[d]
     ev = scipy.linalg.eigvals(A, B)
-    return ev[np.isfinite(ev)]
+    return cast(np.ndarray, ev[np.isfinite(ev)])  # scipy has no type information
 
 
 def _default_nodes(ring: LinearRing, h: float, a: float) -> int:
@@ -210,7 +211,7 @@ class RightmostRoot:
         return float(self.root.real)
 
 
-def rightmost_root(ring: LinearRing, h: float, a: float, modes, method: DelayMethod | str = "exact",
+def rightmost_root(ring: LinearRing, h: float, a: float, modes: ArrayLike, method: DelayMethod | str = "exact",
                    nodes: int | None = None) -> RightmostRoot:
     """The rightmost root over ``modes`` (translation root excluded).
 
@@ -268,7 +269,7 @@ def _rightmost(roots: np.ndarray) -> complex:
     return complex(tie[np.argmax(tie.imag)])
 
 
-def spectrum(ring: LinearRing, h: float, a: float, modes, method: DelayMethod | str = "exact",
+def spectrum(ring: LinearRing, h: float, a: float, modes: ArrayLike, method: DelayMethod | str = "exact",
              nodes: int | None = None) -> xarray.DataArray:
     """The rightmost characteristic root of every mode, as a labelled array over ``theta``.
 
