@@ -96,6 +96,7 @@ nitpick_ignore_regex = [
     ("py:.*", r"(numpy|np|scipy|sympy|matplotlib|control|numba)(\..+)?"),
     ("py:.*", r"(xarray|distributed|dask)(\..+)?"),  # parameter sweeps
     ("py:.*", r"(pathlib|argparse|collections\.abc|typing|os|concurrent\.futures)\..+"),  # standard library
+    ("py:class", r"ArrayLike"),  # numpy.typing.ArrayLike, imported by name in the annotations
 ]
 
 # ---- HTML ------------------------------------------------------------------------------------
