@@ -275,7 +275,7 @@ class _OvfAction(argparse.Action):
 def add_ovf(group: Any, **kw: Any) -> argparse.Action:
     """``--ovf HS HF VF`` (or ``HS,HF,VF``), stored as a tuple of three floats or ``None``."""
     return add_option(group, "ovf", default=None, shown_default=kw.pop("shown_default", "7 37 20"),
-                      nargs="+", metavar="HS HF VF", action=_OvfAction, **kw)
+                      nargs="+", metavar="OVF", action=_OvfAction, **kw)
 
 
 class _FormatAction(argparse.Action):
