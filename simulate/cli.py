@@ -190,15 +190,46 @@ def config_from_args(args: argparse.Namespace):
                                    ("tau_safe", "--tau-safe", braking, "--no-braking")):
         if _given(args, name) and not on:
             raise ValueError(f"{flag} has no effect with {'--linear' if linear else switch}")
-    return RingConfig(
-        model=model, arrangement=arrangement, vehicles=args.vehicles, L=args.L, T=args.T, dt=args.dt,
-        a=args.a, a_max=_value(args, "acc_max"), a_brake=_value(args, "a_brake"),
-        tau_safe=_value(args, "tau_safe"), vehicle_length=args.vehicle_length, cap_acceleration=cap,
-        emergency_braking=braking, nonnegative_speed=not (linear or args.allow_negative_speed),
-        perturbation=Perturbation(args.perturbation, args.speed_perturbation, args.mode),
-        delay_noise=noise, seed=args.seed, save_interval=args.save_interval,
-        settle_tol=args.settle_tol,
-    )
+    try:
+        return RingConfig(
+            model=model, arrangement=arrangement, vehicles=args.vehicles, L=args.L, T=args.T, dt=args.dt,
+            a=args.a, a_max=_value(args, "acc_max"), a_brake=_value(args, "a_brake"),
+            tau_safe=_value(args, "tau_safe"), vehicle_length=args.vehicle_length, cap_acceleration=cap,
+            emergency_braking=braking, nonnegative_speed=not (linear or args.allow_negative_speed),
+            perturbation=Perturbation(args.perturbation, args.speed_perturbation, args.mode),
+            delay_noise=noise, seed=args.seed, save_interval=args.save_interval,
+            settle_tol=args.settle_tol,
+        )
+    except ValueError as exc:
+        raise ValueError(_with_flag(str(exc))) from None
+
+
+#: The start of a RingConfig message about one field, and that field's flag.
+_MESSAGE_FLAGS = (
+    ("require a_max ", "--acc-max"), ("require a_brake ", "--a-brake"), ("require tau_safe ", "--tau-safe"),
+    ("require vehicle_length ", "--length"), ("require settle_tol ", "--settle-tol"),
+    ("require a ", "--a"), ("require L ", "--L"), ("require T ", "--T"), ("require dt ", "--dt"),
+    ("vehicle count ", "--vehicles"), ("position perturbation ", "--perturbation"),
+    ("speed perturbation ", "--speed-perturbation"), ("perturbation mode ", "--mode"),
+    ("delay noise scale ", "--delay-noise-scale"), ("delay noise hold ", "--delay-noise-hold"),
+    ("seed ", "--seed"), ("save interval ", "--save-interval"),
+)
+
+
+def _with_flag(message: str) -> str:
+    """A configuration message about one field, prefixed with the flag that sets it.
+
+    Examples
+    --------
+    >>> _with_flag("require a_max > 0, got -1.0")
+    '--acc-max: require a_max > 0, got -1.0'
+    >>> _with_flag("ring too short: ...")
+    'ring too short: ...'
+    """
+    for start, flag in _MESSAGE_FLAGS:
+        if message.startswith(start):
+            return f"{flag}: {message}"
+    return message
 
 
 def _text(result) -> str:
