@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .arrangement import Arrangement
+from .command import version
 from .criteria import (
     LongWaveCriterion,
     has_symbolic_longwave,
@@ -126,7 +127,7 @@ class StabilityMap:
         m = self.model
         return {
             "model": m.connection,
-            "version": _version(),
+            "version": version(),
             "scan": "a",
             "certified": self.certified,
             "base": m.base.name,
@@ -234,15 +235,6 @@ class StabilityMap:
                 val = "\n".join(val)
             attrs[key] = "none" if val is None else ("true" if val else "false") if isinstance(val, bool) else val
         return xr.Dataset(data, coords, attrs)
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("platoon-stability")
-    except PackageNotFoundError:  # running from a source tree that is not installed
-        return "unknown"
 
 
 def check_headways(base: CarFollowingModel, h: ArrayLike) -> None:

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from stability.command import version
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -32,6 +34,7 @@ def test_json_contract(tmp_path):
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["model"] == "twoway" and len(d["curves"]) == 2
+    assert d["version"] == version()
     c = d["curves"][1]
     assert c["delay"] == 0.8 and c["delay_bwd"] == 0.8
     pt = c["points"][1]
