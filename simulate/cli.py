@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -204,11 +205,8 @@ def config_from_args(args: argparse.Namespace):
         raise ValueError(_with_flag(str(exc))) from None
 
 
-#: The start of a RingConfig message about one field, and that field's flag.
+#: RingConfig messages about one field that do not start with ``require FIELD``, and the flag.
 _MESSAGE_FLAGS = (
-    ("require a_max ", "--acc-max"), ("require a_brake ", "--a-brake"), ("require tau_safe ", "--tau-safe"),
-    ("require vehicle_length ", "--length"), ("require settle_tol ", "--settle-tol"),
-    ("require a ", "--a"), ("require L ", "--L"), ("require T ", "--T"), ("require dt ", "--dt"),
     ("vehicle count ", "--vehicles"), ("position perturbation ", "--perturbation"),
     ("speed perturbation ", "--speed-perturbation"), ("perturbation mode ", "--mode"),
     ("delay noise scale ", "--delay-noise-scale"), ("delay noise hold ", "--delay-noise-hold"),
@@ -217,15 +215,25 @@ _MESSAGE_FLAGS = (
 
 
 def _with_flag(message: str) -> str:
-    """A configuration message about one field, prefixed with the flag that sets it.
+    """A configuration message about one field, prefixed with the flag that sets it (the
+    schema's flag for ``require FIELD ...``).
 
     Examples
     --------
     >>> _with_flag("require a_max > 0, got -1.0")
     '--acc-max: require a_max > 0, got -1.0'
+    >>> _with_flag("require settle_tol > 0, got 0")
+    '--settle-tol: require settle_tol > 0, got 0'
     >>> _with_flag("ring too short: ...")
     'ring too short: ...'
     """
+    from stability.options import OPTIONS
+
+    field = re.match(r"require (\w+) ", message)
+    if field:
+        name = "acc_max" if field[1] == "a_max" else field[1]  # RingConfig.a_max is --acc-max
+        flag = OPTIONS[name].flag if name in OPTIONS else "--" + name.replace("_", "-")
+        return f"{flag}: {message}"
     for start, flag in _MESSAGE_FLAGS:
         if message.startswith(start):
             return f"{flag}: {message}"

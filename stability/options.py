@@ -203,9 +203,13 @@ class _DeprecatedFlag(argparse.Action):
 
     def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
                  option_string: str | None = None) -> None:
-        print(f"{parser.prog}: warning: {option_string} is deprecated and will be removed in the next "
-              f"release; use {self.new_flag}", file=sys.stderr)
+        _warn_deprecated(parser, str(option_string), self.new_flag)
         setattr(namespace, self.dest, self.const if self.nargs == 0 else values)
+
+
+def _warn_deprecated(parser: argparse.ArgumentParser, old: str, new: str) -> None:
+    print(f"{parser.prog}: warning: {old} is deprecated and will be removed in the next release; use {new}",
+          file=sys.stderr)
 
 
 def add_option(group: Any, name: str, *, default: Any = ..., shown_default: Any = ..., **kw: Any) -> argparse.Action:
@@ -284,8 +288,7 @@ class _FormatAction(argparse.Action):
     def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
                  option_string: str | None = None) -> None:
         if values == "table":
-            print(f"{parser.prog}: warning: --format table is deprecated and will be removed in the next "
-                  "release; use --format text", file=sys.stderr)
+            _warn_deprecated(parser, "--format table", "--format text")
             values = "text"
         setattr(namespace, self.dest, values)
 
