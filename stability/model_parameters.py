@@ -46,19 +46,20 @@ __all__ = ["schema_parameter", "MODEL_PARAMETERS", "MODEL_KEYS", "model_key", "b
 
 def schema_parameter(option: str, kind: type, name: str | None = None, **kw: Any) -> Parameter:
     """A sweep :class:`~stability.sweeps.Parameter` for parameter ``option`` of the schema
-    (:data:`stability.options.OPTIONS`): its default, units and long name come from there (the
-    same as every command's); ``name`` renames it in the grid, ``kw`` sets the rest (range,
-    ``sweepable``, ``none``) or overrides.
+    (:data:`stability.options.OPTIONS`): its default, units, long name, choices and lower bound
+    come from there (the same as every command's); ``name`` renames it in the grid, ``kw`` sets
+    the rest (``sweepable``, ``none``) or overrides.
 
     Examples
     --------
-    >>> p = schema_parameter("delay", float, minimum=0)
-    >>> p.default, p.units, p.long_name
-    (0.0, 's', 'forward communication delay tau_f')
+    >>> p = schema_parameter("delay", float)
+    >>> p.default, p.units, p.long_name, p.minimum
+    (0.0, 's', 'forward communication delay tau_f', 0.0)
     """
     opt = OPTIONS[option]
     units = opt.units if opt.units is not None or kind is str or kind is bool else "1"
-    fields = {"default": opt.default, "units": units, "long_name": opt.long_name, "choices": opt.choices}
+    fields = {"default": opt.default, "units": units, "long_name": opt.long_name, "choices": opt.choices,
+              "minimum": opt.minimum, "exclusive": opt.exclusive}
     fields.update(kw)
     return Parameter(name or option, kind, **fields)
 
@@ -66,14 +67,14 @@ def schema_parameter(option: str, kind: type, name: str | None = None, **kw: Any
 #: Parameters of the platoon model, shared by the stability and the simulation sweeps.
 MODEL_PARAMETERS: dict[str, Parameter] = {
     p.name: p for p in [
-        schema_parameter("N", int, minimum=1),
+        schema_parameter("N", int),
         schema_parameter("arrangement", str, none="uniform platoons of N"),
         schema_parameter("model", str, "connection"),
-        schema_parameter("p", float, minimum=0),
-        schema_parameter("delay", float, minimum=0),
-        schema_parameter("delay_bwd", float, minimum=0, none="same as delay"),
+        schema_parameter("p", float),
+        schema_parameter("delay", float),
+        schema_parameter("delay_bwd", float, none="same as delay"),
         schema_parameter("delay_target", str, sweepable=False),
-        schema_parameter("reaction_delay", float, minimum=0),
+        schema_parameter("reaction_delay", float),
     ]
 }
 

@@ -174,12 +174,12 @@ OPTIONS: dict[str, Option] = _options(
     Option("L", "ring length", "m", 2640.0, minimum=0.0, exclusive=True),
     Option("T", "duration", "s", 4000.0, minimum=0.0, exclusive=True),
     Option("dt", "time step", "s", 0.1, minimum=0.0, exclusive=True),
-    Option("seed", "seed of the initial perturbation and the delay noise", default=0),
+    Option("seed", "seed of the initial perturbation and the delay noise", default=0, minimum=0),
     Option("acc_max", "maximum acceleration a_m", "m/s^2", 3.0, minimum=0.0, exclusive=True,
            deprecated=("--a-max",)),
     Option("a_brake", "emergency braking a_b", "m/s^2", -8.0, long_name="emergency braking deceleration a_b"),
-    Option("tau_safe", "safety time headway of h_m", "s", 4.0, minimum=0.0),
-    Option("vehicle_length", "vehicle length l", "m", 5.0, minimum=0.0, flag="--length"),
+    Option("tau_safe", "safety time headway of h_m", "s", 4.0, minimum=0.0, exclusive=True),
+    Option("vehicle_length", "vehicle length l", "m", 5.0, minimum=0.0, exclusive=True, flag="--length"),
 )
 
 

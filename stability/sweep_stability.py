@@ -42,14 +42,12 @@ __all__ = ["StabilityTask", "stability_sweep"]
 
 _PARAMETERS: dict[str, Parameter] = {
     **MODEL_PARAMETERS,
-    "h": schema_parameter("h", float, minimum=0, exclusive=True),
-    "a": schema_parameter("a", float, default=None, minimum=0, exclusive=True,
-                          none="not given (intervals only)"),
-    "ring_vehicles": schema_parameter("ring_vehicles", int, minimum=1,
-                                      none="continuum (infinitely long road)"),
-    "a_max": schema_parameter("a_max", float, sweepable=False, minimum=0, exclusive=True),
+    "h": schema_parameter("h", float),
+    "a": schema_parameter("a", float, default=None, none="not given (intervals only)"),
+    "ring_vehicles": schema_parameter("ring_vehicles", int, none="continuum (infinitely long road)"),
+    "a_max": schema_parameter("a_max", float, sweepable=False),
     "method": schema_parameter("delay_method", str, "method"),
-    "theta_points": schema_parameter("theta_points", int, sweepable=False, minimum=2),
+    "theta_points": schema_parameter("theta_points", int, sweepable=False),
 }
 
 
