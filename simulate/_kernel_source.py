@@ -67,16 +67,21 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
             cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
             t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
             t_link, t_tau, t_tr, t_self, noise, has_noise,
-            save_every, out_x, out_v, frame0,
-            prev_brake, prev_coll, counters, extremes, acc, DX, DV):
+            save_every, out_x, out_v, frame0, tail_start, tail_every, tail_v,
+            brake_gap, stop_speed, last_brake, prev_coll, counters, extremes, acc, DX, DV):
     """Advance one run by ``nsteps`` steps from global step ``g0`` (``final``: also observe the
     last state). Term ``k`` of vehicle ``i`` (``t_start[i] <= k < t_start[i+1]``) reads vehicle
     ``t_other[k]`` (``+ t_wrap[k] L``) at lag ``t_ol[k]`` and itself at lag ``t_sl[k]`` (indices
     into the lag table ``lag_n, lag_f``), over ``t_gaps[k]`` signed gaps, with weight ``t_w[k]``.
-    ``counters`` = (braking onsets, collision onsets, last unsettled step, the step whose state
-    was not finite or -1); ``extremes`` = (min speed, max speed, min headway). A state with a
-    NaN or an infinity ends the run: it is not observed, nothing is advanced from it, and later
-    calls return at once."""
+    ``counters`` = (braking episodes, collision onsets, last unsettled step, the step whose state
+    was not finite or -1, braking vehicle-steps, stopped vehicle-steps); ``extremes`` = (min
+    speed, max speed, min headway). A braking step starts a new episode of its vehicle unless
+    the vehicle braked less than ``brake_gap`` seconds before (``last_brake``: its last braking
+    step, -1 if none), so that chattering in and out of the braking state, which depends on
+    ``dt``, is one episode. A vehicle slower than ``stop_speed`` is stopped. The speeds of the
+    states ``tail_start + k tail_every`` go to ``tail_v[k]``. A state with a NaN or an infinity
+    ends the run: it is not observed, nothing is advanced from it, and later calls return at
+    once."""
     if counters[3] >= 0:
         return
     M = hx.shape[1]
@@ -88,6 +93,8 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
     n_brake = counters[0]
     n_coll = counters[1]
     last_bad = counters[2]
+    n_brake_steps = counters[4]
+    n_stop = counters[5]
     hw = np.empty(M)
     vlead = np.empty(M)
     for s in range(last):
@@ -185,11 +192,15 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
                 braking = hi < dvp * dvp * inv2ab + tau_safe * dvp + length
             if braking:
                 total = a_brake
-                if not prev_brake[i]:
+                n_brake_steps += 1
+                # a re-entry within brake_gap seconds continues the vehicle's episode
+                lb = last_brake[i]
+                if lb < 0 or (g - lb) * dt >= brake_gap:
                     n_brake += 1
+                last_brake[i] = g
             elif cap_on and total > a_max:
                 total = a_max
-            prev_brake[i] = braking
+            n_stop += vi < stop_speed
             acc[i] = total
         n1 = (g + 1) % K
         for i in range(M):
@@ -204,17 +215,23 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
             for i in range(M):
                 out_x[fr, i] = hx[n1, i]
                 out_v[fr, i] = hv[n1, i]
+        if tail_every > 0 and g + 1 >= tail_start and (g + 1 - tail_start) % tail_every == 0:
+            fr = (g + 1 - tail_start) // tail_every
+            for i in range(M):
+                tail_v[fr, i] = hv[n1, i]
     counters[0] = n_brake
     counters[1] = n_coll
     counters[2] = last_bad
+    counters[4] = n_brake_steps
+    counters[5] = n_stop
 
 
 def batch_parallel(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
         cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
         t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
         t_link, t_tau, t_tr, t_self, noise, has_noise,
-        save_every, out_x, out_v, frame0,
-        prev_brake, prev_coll, counters, extremes, acc, DX, DV):
+        save_every, out_x, out_v, frame0, tail_start, tail_every, tail_v,
+        brake_gap, stop_speed, last_brake, prev_coll, counters, extremes, acc, DX, DV):
     B = hx.shape[0]
     for b in prange(B):
         run_one(hx[b], hv[b], g0, nsteps, final, dt, K, L[b], a[b], a_max[b], a_brake[b],
@@ -222,5 +239,6 @@ def batch_parallel(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_s
                 lag_n[b], lag_f[b], tr_id[b], eq_h[b],
                 t_start[b], t_other[b], t_wrap[b], t_gaps[b], t_w[b], t_ol[b], t_sl[b],
                 t_link[b], t_tau[b], t_tr[b], t_self[b], noise[b], has_noise,
-                save_every, out_x[b], out_v[b], frame0,
-                prev_brake[b], prev_coll[b], counters[b], extremes[b], acc[b], DX[b], DV[b])
+                save_every, out_x[b], out_v[b], frame0, tail_start, tail_every, tail_v[b],
+                brake_gap, stop_speed, last_brake[b], prev_coll[b], counters[b], extremes[b], acc[b],
+                DX[b], DV[b])

@@ -168,7 +168,7 @@ class SimulationResult:
             metrics = Summary(**json.loads(str(arrays["metrics"])))
         else:  # the JSON summary writes non-finite numbers as null
             summ = json.loads(str(arrays["summary"]))
-            optional = ("settling_time", "nonfinite_time")
+            optional = ("settling_time", "nonfinite_time", "vehicles_braked", "jams")
             kwargs: dict[str, Any] = {k: (math.nan if v is None and k not in optional else v)
                                     for k, v in summ.items()}
             metrics = Summary(**kwargs)

@@ -21,6 +21,7 @@ the batch, so per-run results are identical to separate runs.
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -33,7 +34,17 @@ from stability import equilibrium
 
 from .config import Perturbation, RingConfig  # noqa: F401 (Perturbation: in a doctest)
 from .kernel import make_kernel, sp_key, split_lag
-from .metrics import Summary, ring_headways
+from .metrics import (
+    BRAKE_GAP,
+    JAM_SPEED_FRACTION,
+    STOP_SPEED,
+    Summary,
+    count_jams,
+    last_window,
+    mean_flow,
+    ring_headways,
+    wave_speed,
+)
 from .result import SimulationResult
 
 if TYPE_CHECKING:
@@ -278,10 +289,12 @@ def _run_group(plans: list[_Plan], backend: Backend,
     width = max(p.links for p in plans)
     has_noise = any(p.noise_rng is not None for p in plans)
     streams = [_NoiseStream(p) for p in plans]
-    prev_brake = np.zeros((B, M), dtype=np.bool_)
+    window = last_window(cfg0.T, dt)
+    tail_v = np.full((B, window.samples, M), np.nan)  # samples after a run ends early stay NaN
+    last_brake = np.full((B, M), -1, dtype=np.int64)
     prev_coll = np.zeros((B, M), dtype=np.bool_)
-    counters = np.zeros((B, 4), dtype=np.int64)
-    counters[:, 2:] = -1  # last unsettled step; step of a non-finite state
+    counters = np.zeros((B, 6), dtype=np.int64)
+    counters[:, 2:4] = -1  # last unsettled step; step of a non-finite state
     extremes = np.tile(np.array([np.inf, -np.inf, np.inf]), (B, 1))
     acc = np.zeros((B, M))
     nlag = max(len(p.lags) for p in plans)
@@ -305,7 +318,8 @@ def _run_group(plans: list[_Plan], backend: Backend,
         else:
             noise = np.zeros((B, 1, 1))
         kernel(hx, hv, g, n, g + n == N, *args, noise, has_noise, S, out_x, out_v, 0,
-               prev_brake, prev_coll, counters, extremes, acc, DX, DV)
+               window.start, window.every, tail_v, BRAKE_GAP, STOP_SPEED,
+               last_brake, prev_coll, counters, extremes, acc, DX, DV)
         g += n
         if progress is not None:
             progress(g / N)
@@ -328,6 +342,10 @@ def _run_group(plans: list[_Plan], backend: Backend,
             std, spread = float(np.std(fh)), float(dev.max() - dev.min())
         last_bad = int(counters[b, 2])
         settled = finite and last_bad < N
+        advanced = N if finite else stop  # steps whose state was observed and advanced
+        tail = tail_v[b]
+        with np.errstate(all="ignore"):
+            window_stats = (float(tail.mean()), mean_flow(tail, cfg.L), float(tail.std()))
         metrics = Summary(
             settled=settled,
             settling_time=(last_bad + 1) * dt if settled else None,
@@ -340,6 +358,15 @@ def _run_group(plans: list[_Plan], backend: Backend,
             collisions=int(counters[b, 1]),
             finite=finite,
             nonfinite_time=None if finite else stop * dt,
+            braking_time=int(counters[b, 4]) * dt,
+            vehicles_braked=int(np.sum(last_brake[b] >= 0)),
+            stopped_fraction=int(counters[b, 5]) / (M * advanced) if advanced else math.nan,
+            jams=count_jams(fv, JAM_SPEED_FRACTION * p.eq_speed),
+            wave_speed_kmh=wave_speed(tail, window.interval, cfg.L),
+            mean_speed=window_stats[0],
+            mean_flow=window_stats[1],
+            speed_std=window_stats[2],
+            window_start=window.start_time,
         )
         t = np.arange(frames) * (S * dt) if S else np.zeros(1)
         results.append(SimulationResult(cfg, p.seed, t, out_x[b], out_v[b], p.eq_h, p.eq_speed,

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from simulate import DelayNoise, Perturbation, RingConfig, simulate, simulate_ensemble
-from simulate.metrics import headway_spread, ring_headways, settling_time
+from simulate.metrics import BRAKE_GAP, braking_episodes, headway_spread, ring_headways, settling_time
 from stability import (
     Arrangement,
     CarFollowingModel,
@@ -82,8 +82,7 @@ def reference_run(cfg: RingConfig, x0: np.ndarray, v0: np.ndarray):
         return out_x, out_v
 
     X[0], V[0] = x0.copy(), v0.copy()
-    braking_prev = np.zeros(M, bool)
-    braking_events = 0
+    braking_states = []
     for g in range(N):
         x, v = X[g], V[g]
         acc = np.zeros(M)
@@ -110,8 +109,7 @@ def reference_run(cfg: RingConfig, x0: np.ndarray, v0: np.ndarray):
         if cfg.cap_acceleration:
             acc = np.minimum(acc, cfg.a_max)
         acc = np.where(brake, cfg.a_brake, acc)
-        braking_events += int(np.sum(brake & ~braking_prev))
-        braking_prev = brake
+        braking_states.append(brake)
         vn = v + acc * dt
         if cfg.nonnegative_speed:
             vn = np.maximum(vn, 0.0)
@@ -119,7 +117,7 @@ def reference_run(cfg: RingConfig, x0: np.ndarray, v0: np.ndarray):
         V[g + 1] = vn
     xs = np.array([X[g] for g in range(N + 1)])
     vs = np.array([V[g] for g in range(N + 1)])
-    return xs, vs, braking_events
+    return xs, vs, braking_episodes(np.array(braking_states), dt, BRAKE_GAP)
 
 
 def initial_state(cfg: RingConfig):
@@ -154,10 +152,12 @@ def test_engine_matches_numpy_reference(name):
     model, arr = MODELS[name]
     cfg = RingConfig(model, arr, T=30.0, save_interval=0.1, seed=3)
     res = simulate(cfg)
-    xs, vs, events = reference_run(cfg, res.x[0], res.v[0])
+    xs, vs, (events, braking_time, braked) = reference_run(cfg, res.x[0], res.v[0])
     np.testing.assert_allclose(res.x, xs, rtol=0, atol=1e-9)
     np.testing.assert_allclose(res.v, vs, rtol=0, atol=1e-9)
     assert res.metrics.braking_events == events
+    assert res.metrics.braking_time == pytest.approx(braking_time, rel=1e-12)
+    assert res.metrics.vehicles_braked == braked
 
 
 def test_engine_matches_reference_in_the_braking_regime():
@@ -165,10 +165,14 @@ def test_engine_matches_reference_in_the_braking_regime():
     cfg = RingConfig(PlatoonModel("none"), Arrangement.uniform(2), T=300.0, save_interval=1.0, seed=1,
                      vehicles=40, L=880.0)
     res = simulate(cfg)
-    xs, vs, events = reference_run(cfg, res.x[0], res.v[0])
-    assert events > 10
+    xs, vs, (events, braking_time, braked) = reference_run(cfg, res.x[0], res.v[0])
+    assert events > 10 and braking_time > events * cfg.dt  # episodes of several braking steps
     np.testing.assert_allclose(res.x, xs[::10], rtol=0, atol=1e-7)
     assert res.metrics.braking_events == events
+    assert res.metrics.braking_time == pytest.approx(braking_time, rel=1e-12)
+    assert res.metrics.vehicles_braked == braked
+    # stopped vehicle-time over the steps advanced (0 .. N-1), from the reference's speeds
+    assert res.metrics.stopped_fraction == pytest.approx(float(np.mean(vs[:-1] < 1.0)), abs=1e-15)
 
 
 def test_linear_switches_match_reference():
