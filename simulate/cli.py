@@ -12,6 +12,9 @@ before the run starts, and every problem is one line on stderr (:mod:`stability.
   the limits of :mod:`simulate.limits` (``--force`` runs it anyway); in ``--linear`` mode, a time
   step beyond the explicit scheme's stability limit (:mod:`simulate.scheme`; ``--force`` runs
   it anyway; with the nonlinear modifications on it is a warning line on stderr);
+* a warning line on stderr (the run goes ahead) when the ring is linearly stable but some
+  Fourier mode is damped by less than the scheme's growth-rate bias ``dt omega^2 / 4``
+  (:func:`simulate.scheme.growth_bias`): whether the run settles may then depend on ``dt``;
 * exit status 1: the run ended early because its state stopped being finite (the summary is
   still printed, with ``"finite": false`` and ``nonfinite_time``, and the files are written);
 * exit status 130: Ctrl-C.
@@ -252,13 +255,21 @@ def _text(result) -> str:
         f"(spread tolerance {cfg.settle_tol:g} m)",
         f"final        headway std {m.final_headway_std:.4g} m, spread {m.final_spread:.4g} m",
         f"speed        min {m.min_speed:.4g} m/s, max {m.max_speed:.4g} m/s",
-        f"safety       {m.braking_events} emergency-braking events, {m.collisions} collisions, "
-        f"min headway {m.min_headway:.4g} m",
+        f"safety       {m.braking_events} emergency-braking episodes ({m.vehicles_braked} vehicles, "
+        f"{m.braking_time:.4g} vehicle-s), {m.collisions} collisions, min headway {m.min_headway:.4g} m",
+        f"waves        {m.jams} jams at T, wave speed {_kmh(m.wave_speed_kmh)}, "
+        f"{100 * m.stopped_fraction:.3g} % of vehicle-time stopped (< 1 m/s)",
+        f"last window  {m.window_start:g}-{cfg.T:g} s: mean speed {m.mean_speed:.4g} m/s (std "
+        f"{m.speed_std:.3g}), flow {m.mean_flow:.4g} veh/h",
     ]
     if not m.finite:
         lines.append(f"warning      the state became non-finite at t = {m.nonfinite_time:g} s: "
                      "the run ended there")
     return "\n".join(lines)
+
+
+def _kmh(speed: float) -> str:
+    return "- (no wave)" if not math.isfinite(speed) else f"{speed:.3g} km/h"
 
 
 def _check_outputs(args) -> list:
@@ -330,7 +341,7 @@ def _run(argv: Sequence[str] | None) -> int:
     from .limits import check_workload
     from .progress import Progress
     from .ring import initial_state, simulate
-    from .scheme import step_limit
+    from .scheme import growth_bias, step_limit
 
     check_workload(cfg, force=args.force)
     if cfg.seed is not None:
@@ -342,6 +353,10 @@ def _run(argv: Sequence[str] | None) -> int:
             raise ValueError(f"{limit.message()} (refused with --linear: nothing bounds the error; "
                              "--force runs it anyway)")
         print(f"{PROG}: warning: {limit.message()}", file=sys.stderr)
+    else:
+        bias = _growth_bias(cfg, growth_bias)
+        if bias is not None and bias.verdict_may_depend_on_dt:
+            print(f"{PROG}: warning: {bias.message()}", file=sys.stderr)
 
     progress = None if args.quiet else Progress(PROG)
     try:
@@ -362,6 +377,17 @@ def _run(argv: Sequence[str] | None) -> int:
               "\"finite\": false (a smaller --dt may help)", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _growth_bias(cfg, estimate):
+    """The scheme's bias per mode, or ``None`` when the engine cannot give the roots (the run
+    goes ahead without the warning)."""
+    import numpy as np
+
+    try:
+        return estimate(cfg)
+    except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError):
+        return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:

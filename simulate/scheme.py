@@ -42,6 +42,20 @@ law without damping has no stable steady state to protect). For the OVM ring of 
 and so are the nonlinear modifications; the limit is a necessary condition for a meaningful run,
 not a guarantee.
 
+Within that limit the scheme still shifts growth rates. On the test equation one step
+multiplies the squared amplitude by ``det A = 1 - c dt + k dt^2 / 2``, so the scheme's growth
+rate is ``ln(det A) / (2 dt) = -c / 2 + dt (k - c^2) / 4 + O(dt^2)`` against the exact
+``-c / 2``: a root ``lambda = -c/2 + i omega`` of a weakly damped mode is moved right by about
+``dt omega^2 / 4``. :func:`growth_bias` estimates this for every Fourier mode of a run from the
+stability engine's rightmost root of that mode (:func:`stability.spectrum`, at the run's
+headway, sensitivity and delays): a mode the model damps by less than ``dt omega^2 / 4`` may
+grow in the simulation, so a linearly stable ring may fail to settle because of ``dt`` alone.
+Each mode is held to its own margin (``-Re lambda`` against ``dt (Im lambda)^2 / 4``):
+comparing the ring's fastest frequency with its smallest margin pairs numbers of different
+modes and warns far too often (the reaction-time OVM below settles at ``dt = 0.02`` s although
+its fastest mode, ``3.55`` rad/s, and its smallest margin, ``0.0034`` 1/s, would fail that
+test at every ``dt`` above ``0.0011`` s).
+
 Examples
 --------
 >>> scheme_is_stable(c=0.6, k=0.6 * 1.047, dt=0.1), scheme_is_stable(c=25.0, k=26.0, dt=0.1)
@@ -52,6 +66,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -60,7 +75,10 @@ from stability.equilibrium import term_headways
 
 from .config import RingConfig
 
-__all__ = ["scheme_is_stable", "StepLimit", "step_limit"]
+__all__ = ["scheme_is_stable", "StepLimit", "step_limit", "GrowthBias", "growth_bias", "MAX_BIAS_MODES"]
+
+#: At most this many Fourier modes (evenly spaced, both ends kept) enter :func:`growth_bias`.
+MAX_BIAS_MODES = 128
 
 
 def scheme_is_stable(c: float, k: float, dt: float) -> bool:
@@ -159,3 +177,96 @@ def step_limit(config: RingConfig) -> StepLimit:
         c_min = min(c_min, own_v)
         k_max = max(k_max, float((2 * np.abs(w * fh) / g).sum()))
     return StepLimit(float(config.dt), c_max, c_min, k_max)
+
+
+@dataclass(frozen=True)
+class GrowthBias:
+    """The scheme's growth-rate bias against the margin of every Fourier mode (:func:`growth_bias`).
+
+    Attributes
+    ----------
+    dt : float
+        The time step, s.
+    theta : ndarray
+        Mode angles per cell, rad.
+    roots : ndarray of complex
+        Rightmost characteristic root of each mode, 1/s (the translation root excluded).
+    """
+
+    dt: float
+    theta: np.ndarray
+    roots: np.ndarray
+
+    @property
+    def bias(self) -> np.ndarray:
+        """``dt (Im lambda)^2 / 4`` per mode, 1/s."""
+        return cast(np.ndarray, self.dt * self.roots.imag ** 2 / 4.0)
+
+    @property
+    def margin(self) -> np.ndarray:
+        """``-Re lambda`` per mode, 1/s (negative: the mode grows in the model)."""
+        margin: np.ndarray = -self.roots.real
+        return margin
+
+    @property
+    def linearly_stable(self) -> bool:
+        """Every mode decays in the model."""
+        return bool(np.all(self.margin > 0))
+
+    @property
+    def at_risk(self) -> np.ndarray:
+        """Modes that decay in the model by less than the bias (they may grow in the run)."""
+        return cast(np.ndarray, (self.margin > 0) & (self.bias >= self.margin))
+
+    @property
+    def verdict_may_depend_on_dt(self) -> bool:
+        """A linearly stable ring with a mode at risk: settled or not may depend on ``dt``."""
+        return self.linearly_stable and bool(self.at_risk.any())
+
+    @property
+    def max_dt(self) -> float:
+        """The step (s) at which the first mode's bias reaches its margin (``inf`` if none can)."""
+        om2 = self.roots.imag ** 2
+        ok = (self.margin > 0) & (om2 > 0)
+        return float(np.min(4.0 * self.margin[ok] / om2[ok])) if ok.any() else math.inf
+
+    def message(self) -> str:
+        """One line: the mode most at risk, its bias and margin, and the step that avoids it."""
+        risk = np.flatnonzero(self.at_risk)
+        i = int(risk[np.argmax(self.bias[risk] / self.margin[risk])]) if risk.size else \
+            int(np.argmax(self.bias / np.where(self.margin > 0, self.margin, np.inf)))
+        return (f"time step dt = {self.dt:g} s: the scheme's growth-rate bias dt omega^2/4 = "
+                f"{self.bias[i]:.3g} 1/s exceeds the stability margin {self.margin[i]:.3g} 1/s of mode "
+                f"theta = {self.theta[i]:.3g} (omega = {self.roots[i].imag:.3g} rad/s; {int(self.at_risk.sum())} "
+                f"of {self.theta.size} modes): whether the run settles may depend on dt; "
+                f"dt < {self.max_dt:.2g} s keeps every mode's bias below its margin")
+
+
+def growth_bias(config: RingConfig) -> GrowthBias:
+    """The rightmost root of every Fourier mode of a run's ring, from :mod:`stability`, with the
+    scheme's bias (see the module docstring).
+
+    The ring's modes (:func:`stability.ring_modes` of its cells; at most
+    :data:`MAX_BIAS_MODES` of them, evenly spaced) at the run's headway and sensitivity, exact
+    delays (a random delay's constant part). The nonlinear modifications are left out.
+
+    Examples
+    --------
+    >>> from stability import Arrangement, PlatoonModel
+    >>> cfg = RingConfig(PlatoonModel("ovm", reaction_delay=0.3), Arrangement.uniform(1),
+    ...                  vehicles=20, L=440.0, a=2.25, dt=0.05)
+    >>> gb = growth_bias(cfg)
+    >>> gb.linearly_stable, gb.verdict_may_depend_on_dt, round(gb.max_dt, 3)
+    (True, True, 0.028)
+    >>> growth_bias(cfg.replace(dt=0.01)).verdict_may_depend_on_dt
+    False
+    """
+    from stability import LinearRing, ring_modes, spectrum
+
+    theta = ring_modes(config.cells)
+    if theta.size > MAX_BIAS_MODES:
+        theta = theta[np.unique(np.round(np.linspace(0, theta.size - 1, MAX_BIAS_MODES)).astype(int))]
+    ring = LinearRing(config.model, config.arrangement)
+    roots = np.asarray(spectrum(ring, config.headway, config.a, theta).values, dtype=complex)
+    keep = np.isfinite(roots)  # a mode without a root (a cell of one vehicle at theta = 0)
+    return GrowthBias(float(config.dt), theta[keep], roots[keep])
