@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,9 +22,13 @@ from stability.plot import arrangement_words
 
 from .result import SimulationResult
 
+if TYPE_CHECKING:
+    from .sweep import FundamentalDiagram
+
 __all__ = ["headway_window", "plot_headways", "plot_speed_range", "plot_space_time",
            "plot_summary", "plot_comparison", "common_ylim", "headway_scale", "speed_scale",
-           "figure_paths", "panel_figures", "save_figures", "FIGURE_FORMATS"]
+           "figure_paths", "panel_figures", "save_figures", "FIGURE_FORMATS",
+           "plot_fundamental_diagram", "save_fundamental_diagram", "check_figure_path"]
 
 
 def headway_window(result: SimulationResult, tail: float = 200.0, minimum: float = 10.0) -> tuple[float, float]:
@@ -405,3 +410,100 @@ def save_figures(result: SimulationResult, prefix: str | Path, fmt: str = "png",
             finally:
                 plt.close(fig)
     return paths
+
+
+def plot_fundamental_diagram(fd: FundamentalDiagram, axes=None):
+    """Flow and mean speed against density: the runs, the equilibrium curve and the unstable band.
+
+    Each run is a marker (filled: settled; cross: not settled) at its density with its mean flow
+    and mean speed over the last window; the line is the equilibrium ``q = rho V(1/rho)`` (and
+    ``V(1/rho)``); the red band is where :mod:`stability` predicts the ring linearly unstable,
+    the grey one where the optimal velocity function is flat (neutral).
+
+    Parameters
+    ----------
+    fd : FundamentalDiagram
+        From :func:`simulate.sweep.fundamental_diagram`.
+    axes : pair of matplotlib Axes, optional
+        Flow panel and speed panel; default a new figure with both side by side.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import numpy as np
+    >>> from simulate.sweep import FundamentalDiagram
+    >>> rho = np.array([20.0, 45.0, 70.0]); v = np.array([18.0, 10.0, 3.0])
+    >>> fd = FundamentalDiagram(rho, 3.6 * rho * v, v, np.array([True, False, True]), rho, 3.6 * rho * v, v,
+    ...                         ((30.0, 60.0),), "example")
+    >>> fig = plot_fundamental_diagram(fd)
+    >>> [ax.get_xlabel() for ax in fig.axes]
+    ['density (veh/km)', 'density (veh/km)']
+    """
+    import matplotlib.pyplot as plt
+
+    if axes is None:
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    ax_q, ax_v = axes
+    fig = ax_q.figure
+    for ax, runs, curve, ylabel in ((ax_q, fd.flow, fd.curve_flow, "flow (veh/h)"),
+                                    (ax_v, 3.6 * fd.speed, 3.6 * fd.curve_speed, "mean speed (km/h)")):
+        for k, (lo, hi) in enumerate(fd.unstable):
+            ax.axvspan(lo, hi, color="tab:red", alpha=0.15, lw=0,
+                       label="linearly unstable (stability)" if k == 0 else None)
+        for k, (lo, hi) in enumerate(fd.neutral):
+            ax.axvspan(lo, hi, color="0.5", alpha=0.15, lw=0,
+                       label="neutral: V' = 0" if k == 0 else None)
+        ax.plot(fd.curve_density, curve, color="0.3", lw=1.2, label="equilibrium")
+        ok = fd.settled
+        ax.plot(fd.density[ok], runs[ok], "o", color="tab:blue", ms=4, label="run, settled")
+        ax.plot(fd.density[~ok], runs[~ok], "x", color="tab:red", ms=5, label="run, not settled")
+        ax.set_xlabel("density (veh/km)")
+        ax.set_ylabel(ylabel)
+        finite = fd.density[np.isfinite(fd.density)]
+        if finite.size:
+            span = max(finite.max() - finite.min(), 1.0)
+            ax.set_xlim(max(0.0, finite.min() - 0.1 * span), finite.max() + 0.1 * span)
+        ax.set_ylim(bottom=0.0)
+    ax_q.legend(fontsize="x-small", loc="best")
+    fig.suptitle(f"Fundamental diagram: {fd.label}; runs over their last window", fontsize="small")
+    return fig
+
+
+def check_figure_path(path: str | Path) -> Path:
+    """``path`` if it names a figure file that can be written (a suffix of
+    :data:`FIGURE_FORMATS`, an existing folder); ``ValueError`` otherwise.
+
+    Examples
+    --------
+    >>> check_figure_path("fd.jpg")
+    Traceback (most recent call last):
+    ...
+    ValueError: figure fd.jpg: expected a name ending in .png, .pdf or .svg
+    """
+    p = Path(path)
+    if p.suffix.lstrip(".") not in FIGURE_FORMATS:
+        raise ValueError(f"figure {path}: expected a name ending in "
+                         f"{', '.join('.' + f for f in FIGURE_FORMATS[:-1])} or .{FIGURE_FORMATS[-1]}")
+    return check_output_path(p, (p.suffix,))
+
+
+def save_fundamental_diagram(fd: FundamentalDiagram, path: str | Path) -> Path:
+    """Write :func:`plot_fundamental_diagram` to ``path`` (format from its suffix), atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    target = check_figure_path(path)
+    fig = plot_fundamental_diagram(fd)
+    try:
+        with atomic_outputs([target], suffix_checks=[(target.suffix,)]) as tmps:
+            fig.savefig(tmps[0], format=target.suffix.lstrip("."), dpi=120)
+    finally:
+        plt.close(fig)
+    return target

@@ -6,7 +6,19 @@ configurations go through :func:`simulate.simulate_ensemble` together, which adv
 equal vehicle count and duration as one batch (each run's arithmetic stays its own, so a run's
 result does not depend on its batch). The variables are the run's :class:`~simulate.Summary`:
 ``settled``, ``settling_time`` (NaN when not settled), ``final_headway_std``, ``final_spread``,
-``min_speed``, ``max_speed``, ``min_headway``, ``braking_events``, ``collisions``, ``finite``.
+``min_speed``, ``max_speed``, ``min_headway``, ``braking_events`` (episodes), ``collisions``,
+``finite``, and what ring-road studies report (:mod:`simulate.metrics`): ``braking_time``,
+``vehicles_braked``, ``stopped_fraction``, ``jams``, ``wave_speed_kmh``, and over the last
+window ``mean_speed``, ``mean_flow`` and ``speed_std``.
+
+Fundamental diagram
+-------------------
+A sweep over ring lengths (``h`` or ``L``) gives flow and mean speed against density:
+:func:`fundamental_diagram` puts them beside the model's equilibrium curve
+``q = rho V(1/rho)`` and the densities at which :mod:`stability` predicts the same ring
+(vehicles, cell, model, ``a``) to be linearly unstable (:func:`stability.stability_map` on a
+fine grid of headways, each edge refined by bisection); :func:`simulate.plot.plot_fundamental_diagram`
+draws it (``platoon-sweep simulate ... --figure FILE``).
 
 Seeds
 -----
@@ -28,7 +40,7 @@ import threading
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from itertools import product
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 
@@ -38,9 +50,13 @@ from stability.sweeps import Grid, Parameter, SweepRun, Variable, run_sweep
 
 from .config import DelayNoise, Perturbation, RingConfig
 from .limits import check_workload, estimate_workload
-from .metrics import summary_table
+from .metrics import BRAKE_GAP, WINDOW, WINDOW_SAMPLE, summary_table
 
-__all__ = ["SimulationTask", "simulation_sweep", "SEED_RULE"]
+__all__ = ["SimulationTask", "simulation_sweep", "SEED_RULE", "FundamentalDiagram", "fundamental_diagram",
+           "unstable_headways", "check_fd_grid", "FD_AXES"]
+
+#: The axes a fundamental diagram's sweep may have: one of ``h`` and ``L`` (the density), and seeds.
+FD_AXES = ("h", "L", "seed")
 
 SEED_RULE = ("seed of a point = its seed coordinate (or the fixed seed), used as RingConfig.seed: "
              "the run equals ringsim with the same options and --seed")
@@ -96,6 +112,15 @@ _VARIABLES = [
     Variable("braking_events", "i8", "1", "onsets of emergency braking"),
     Variable("collisions", "i8", "1", "onsets of a headway below the vehicle length"),
     Variable("finite", "bool", None, "no NaN or infinity in any state (a non-finite state ends the run)"),
+    Variable("braking_time", "f8", "s", "time spent braking, summed over vehicles (vehicle-seconds)"),
+    Variable("vehicles_braked", "i8", "1", "vehicles that braked at least once"),
+    Variable("stopped_fraction", "f8", "1", "fraction of the vehicle-time below 1 m/s"),
+    Variable("jams", "i8", "1", "clusters of vehicles slower than half the equilibrium speed at T"),
+    Variable("wave_speed_kmh", "f8", "km/h", "propagation speed of the dominant wave over the last window, "
+             "negative upstream (NaN: no wave)"),
+    Variable("mean_speed", "f8", "m/s", "mean speed over the last window"),
+    Variable("mean_flow", "f8", "veh/h", "mean flow rho * mean_speed over the last window"),
+    Variable("speed_std", "f8", "m/s", "standard deviation of the speeds over the last window"),
 ]
 
 #: Bytes of one batch of runs advanced together (a chunk is split into batches below this).
@@ -259,7 +284,9 @@ class SimulationTask(PlatoonSweepTask):
 
     def attrs(self, grid: Grid) -> dict[str, Any]:
         return {**super().attrs(grid), "seed_rule": SEED_RULE,
-                "save_interval": "none (metrics are measured at every step)"}
+                "save_interval": "none (metrics are measured at every step)",
+                "last_window": f"the last min({WINDOW:g} s, T/2), sampled every {WINDOW_SAMPLE:g} s",
+                "braking_episode_gap": f"{BRAKE_GAP:g} s"}
 
     def variables(self, grid: Grid) -> list[Variable]:
         return list(_VARIABLES)
@@ -327,3 +354,227 @@ def simulation_sweep(out=None, *, base: CarFollowingModel | None = None, chunk: 
     task = SimulationTask(base=ovm() if base is None else base, force=force)
     return run_sweep(task, Grid.of(**params), out, chunk=chunk, workers=workers, scheduler=scheduler,
                      progress=progress, on_chunk=on_chunk, fresh=fresh)
+
+
+# -- the fundamental diagram ------------------------------------------------------------------
+@dataclass(frozen=True)
+class FundamentalDiagram:
+    """Flow and mean speed against density from ring-road runs, beside the model's equilibrium
+    curve and its linearly unstable densities (:func:`fundamental_diagram`).
+
+    Attributes
+    ----------
+    density : ndarray
+        Density of each run, ``vehicles / L``, veh/km.
+    flow, speed : ndarray
+        Mean flow (veh/h) and mean speed (m/s) of each run over its last window.
+    settled : ndarray of bool
+        Whether each run settled.
+    curve_density, curve_flow, curve_speed : ndarray
+        The equilibrium curve: ``q = rho V(1/rho)`` (veh/km, veh/h, m/s).
+    unstable : tuple of (float, float)
+        Density intervals (veh/km) where :mod:`stability` predicts the ring to be linearly
+        unstable, within the densities swept (an interval reaching a swept end stops there).
+    neutral : tuple of (float, float)
+        Density intervals (veh/km) where the optimal velocity function is flat (free flow
+        beyond ``h_f``, standstill below ``h_s``): nothing restores a headway, so a perturbed
+        ring neither settles nor grows.
+    label : str
+        The model, ring and sensitivity, for titles.
+
+    A run is predicted to settle outside both kinds of interval (up to what a finite run can
+    decide near their edges, where perturbations decay or grow slowly).
+    """
+
+    density: np.ndarray
+    flow: np.ndarray
+    speed: np.ndarray
+    settled: np.ndarray
+    curve_density: np.ndarray
+    curve_flow: np.ndarray
+    curve_speed: np.ndarray
+    unstable: tuple[tuple[float, float], ...]
+    label: str
+    neutral: tuple[tuple[float, float], ...] = ()
+
+    def predicted_unstable(self, density: Any) -> np.ndarray:
+        """Whether each density (veh/km) lies in a predicted unstable interval.
+
+        Examples
+        --------
+        >>> fd = FundamentalDiagram(*[np.zeros(0)] * 7, unstable=((20.0, 40.0),), label="")
+        >>> fd.predicted_unstable([10.0, 30.0]).tolist()
+        [False, True]
+        """
+        return _inside(density, self.unstable)
+
+    def predicted_settled(self, density: Any) -> np.ndarray:
+        """Whether a run at each density (veh/km) is predicted to settle: neither unstable nor
+        neutral.
+
+        Examples
+        --------
+        >>> fd = FundamentalDiagram(*[np.zeros(0)] * 7, unstable=((20.0, 40.0),), label="",
+        ...                         neutral=((0.0, 10.0),))
+        >>> fd.predicted_settled([5.0, 15.0, 30.0]).tolist()
+        [False, True, False]
+        """
+        return ~(_inside(density, self.unstable) | _inside(density, self.neutral))
+
+    @property
+    def disagreements(self) -> np.ndarray:
+        """Densities (veh/km) of the runs whose outcome differs from the prediction
+        (:meth:`predicted_settled`)."""
+        return cast(np.ndarray, self.density[self.settled != self.predicted_settled(self.density)])
+
+
+def _inside(density: Any, intervals: Iterable[tuple[float, float]]) -> np.ndarray:
+    rho = np.atleast_1d(np.asarray(density, dtype=float))
+    out = np.zeros(rho.shape, dtype=bool)
+    for lo, hi in intervals:
+        out |= (rho >= lo) & (rho <= hi)
+    return out
+
+
+def unstable_headways(model: Any, cell: Any, vehicles: int, a: float, lo: float, hi: float,
+                      points: int = 61, refine: int = 2, sub: int = 32) -> list[tuple[float, float]]:
+    """Headway intervals (m) within ``[lo, hi]`` where the ring of ``vehicles`` vehicles is
+    linearly unstable at sensitivity ``a``.
+
+    :func:`stability.stability_map` (the finite ring's discrete modes) on ``points`` headways;
+    then ``refine`` times, ``sub`` headways inside every grid interval where the verdict changes
+    (all edges in one call), so each edge is located to ``(hi - lo) / ((points - 1) (sub + 1)^refine)``.
+    Where the optimal velocity function is flat (``V'(h) = 0``: below ``h_s``, above ``h_f``)
+    the ring is neutral, not unstable.
+
+    Examples
+    --------
+    >>> from stability import Arrangement, PlatoonModel
+    >>> band = unstable_headways(PlatoonModel("ovm"), Arrangement.uniform(1), 60, 1.5, 10.0, 40.0)
+    >>> [(round(float(x), 2), round(float(y), 2)) for x, y in band]   # a < 2 V'(h), nearly
+    [(14.65, 29.35)]
+    """
+    from stability import stability_map
+
+    a_max = max(5.0, 2.0 * float(a))
+
+    def unstable(hs: np.ndarray) -> np.ndarray:
+        out = np.zeros(hs.shape, dtype=bool)
+        # where the OVF is flat (V' = 0) nothing restores a headway and nothing grows: neutral
+        live = np.asarray(model.base.slope(hs) > 1e-9) if model.base.ovf is not None else np.ones(hs.shape, bool)
+        if live.any():
+            smap = stability_map(model, cell, headways=hs[live], ring_vehicles=int(vehicles), a_max=a_max)
+            out[live] = [not pt.stable_a.contains(a) for pt in smap.curves[0].points]
+        return out
+
+    hs = np.linspace(float(lo), float(hi), int(points))
+    flags = unstable(hs)
+    # brackets (x0, x1, verdict at x0, verdict at x1) around every change of verdict
+    brackets = [(hs[i], hs[i + 1], bool(flags[i]), bool(flags[i + 1]))
+                for i in np.flatnonzero(flags[1:] != flags[:-1])]
+    for _ in range(refine):
+        if not brackets:
+            break
+        inner = [np.linspace(x0, x1, sub + 2) for x0, x1, _, _ in brackets]
+        found = unstable(np.concatenate([x[1:-1] for x in inner]))
+        new = []
+        for k, (x, (_, _, f0, f1)) in enumerate(zip(inner, brackets)):
+            f = np.concatenate(([f0], found[k * sub:(k + 1) * sub], [f1]))
+            new += [(x[j], x[j + 1], bool(f[j]), bool(f[j + 1])) for j in np.flatnonzero(f[1:] != f[:-1])]
+        brackets = new
+    edges = [0.5 * (x0 + x1) for x0, x1, _, _ in brackets]
+    bounds = [float(lo), *edges, float(hi)]
+    # the verdict alternates from one edge to the next, starting with the first headway's
+    return [(bounds[k], bounds[k + 1]) for k in range(len(bounds) - 1) if bool(flags[0]) != (k % 2 == 1)]
+
+
+def fundamental_diagram(dataset: Any, task: SimulationTask, grid: Grid, points: int = 61) -> FundamentalDiagram:
+    """The fundamental diagram of a simulation sweep over ring lengths.
+
+    Parameters
+    ----------
+    dataset : xarray.Dataset
+        The sweep's results (:attr:`~stability.sweeps.SweepRun.dataset`).
+    task : SimulationTask
+        The sweep's task (its base law).
+    grid : Grid
+        The sweep's grid: its axes only ``h`` or ``L`` (one of them, the density) and ``seed``
+        (:func:`check_fd_grid`); every other parameter fixed.
+    points : int
+        Headways of the stability check before the edges are refined.
+
+    Returns
+    -------
+    FundamentalDiagram
+
+    Examples
+    --------
+    >>> g = Grid.of(h=[15.0, 30.0], vehicles=20, T=20.0)
+    >>> task = SimulationTask()
+    >>> run = run_sweep(task, g, None, workers=1)
+    >>> fd = fundamental_diagram(run.dataset, task, task.prepare(g), points=7)
+    >>> fd.density.round(2).tolist(), fd.settled.tolist()
+    ([66.67, 33.33], [False, False])
+    """
+    from stability import equilibrium
+    from stability.plot import arrangement_words
+
+    check_fd_grid(grid)
+    fixed = grid.fixed_dict
+    pt = {**fixed, **{ax.name: ax.values[0] for ax in grid.axes}}
+    model, cell = task.model(pt), task.cell(pt)
+    vehicles, a = int(fixed["vehicles"]), float(fixed["a"])
+    h = _headways(dataset, grid, vehicles)
+    density = 1000.0 / h
+    flow = np.asarray(dataset["mean_flow"].values, dtype=float)
+    speed = np.asarray(dataset["mean_speed"].values, dtype=float)
+    settled = np.asarray(dataset["settled"].values, dtype=bool)
+    length = float(fixed["vehicle_length"])
+    curve_h = np.geomspace(length * 1.0001, max(1000.0, float(h.max()) * 1.5), 400)
+    curve_v = np.array([equilibrium(model, cell, float(x), a).speed for x in curve_h])
+    lo, hi = float(h.min()), float(h.max())
+    band = unstable_headways(model, cell, vehicles, a, lo, hi, points) if hi > lo else []
+    unstable = tuple(sorted((1000.0 / y, 1000.0 / x) for x, y in band))
+    neutral: list[tuple[float, float]] = []
+    if model.base.ovf is not None:
+        h_lo, h_hi = model.base.ovf.sensitive_range
+        if lo < h_lo:
+            neutral.append((1000.0 / min(h_lo, hi), 1000.0 / lo))
+        if hi > h_hi:
+            neutral.append((1000.0 / hi, 1000.0 / max(h_hi, lo)))
+    label = f"{model.label}; {arrangement_words(cell)}, {vehicles} vehicles, a = {a:g} 1/s"
+    return FundamentalDiagram(density.ravel(), flow.ravel(), speed.ravel(), settled.ravel(),
+                              1000.0 / curve_h, 3.6 * curve_v * 1000.0 / curve_h, curve_v, unstable, label,
+                              tuple(sorted(neutral)))
+
+
+def check_fd_grid(grid: Grid) -> None:
+    """``ValueError`` unless the grid sweeps the density (``h`` or ``L``, not both) and at most
+    the seed besides: the unstable band belongs to one model at one sensitivity.
+
+    Examples
+    --------
+    >>> check_fd_grid(Grid.of(h=[15.0, 22.0], seed=[0, 1]))
+    >>> check_fd_grid(Grid.of(h=[15.0, 22.0], a=[0.5, 0.6]))
+    Traceback (most recent call last):
+    ...
+    ValueError: a fundamental diagram sweeps the density (h or L) and at most the seed: a is swept too (fix it)
+    """
+    names = [ax.name for ax in grid.axes]
+    other = [n for n in names if n not in FD_AXES]
+    if other:
+        raise ValueError(f"a fundamental diagram sweeps the density (h or L) and at most the seed: "
+                         f"{', '.join(other)} {'is' if len(other) == 1 else 'are'} swept too (fix it)")
+    if not any(n in ("h", "L") for n in names):
+        raise ValueError("a fundamental diagram needs the density swept: several values of h or L")
+
+
+def _headways(dataset: Any, grid: Grid, vehicles: int) -> np.ndarray:
+    """Mean headway (m) of every point of the dataset, in its variables' shape."""
+    shape = dataset["settled"].shape
+    dims = dataset["settled"].dims
+    if "h" in dims:
+        h = dataset["h"].broadcast_like(dataset["settled"]).values
+    else:
+        h = dataset["L"].broadcast_like(dataset["settled"]).values / vehicles
+    return np.asarray(h, dtype=float).reshape(shape)

@@ -14,6 +14,11 @@ Value syntax of every swept option (the option names are those of ``stabmap`` an
 ``0 0.35 0.8`` (a list: a dimension), ``0.4:1.0:7`` (7 evenly spaced values from 0.4 to 1.0),
 and for integers ``0:999`` (every integer from 0 to 999). Arrangements are separated by spaces
 or ``;`` since they contain commas: ``--arrangement 6,1,1 4,1``.
+
+``platoon-sweep simulate --figure FILE`` (``.png``, ``.pdf`` or ``.svg``) also draws the
+fundamental diagram of the sweep (:func:`simulate.sweep.fundamental_diagram`): the grid must
+sweep the density (``--h`` or ``--L``, several values) and at most ``--seed`` besides (checked
+before any work); the predicted unstable densities and the runs that disagree are printed.
 """
 
 from __future__ import annotations
@@ -176,6 +181,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--linear", action="store_true", help="all three modifications off")
     _add_base(g)
     _add_common(si)
+    si.add_argument_group("figure").add_argument(
+        "--figure", metavar="FILE", default=None,
+        help="also draw the fundamental diagram (flow and mean speed against density, the "
+             "equilibrium curve and the linearly unstable densities) to FILE (.png, .pdf, .svg); "
+             "needs --h or --L swept and nothing else but --seed")
     return ap
 
 
@@ -264,6 +274,13 @@ def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
 
         task = SimulationTask(base=base, force=args.force)
     grid = Grid.of(**grid_from_args(args))
+    figure = getattr(args, "figure", None)
+    if figure is not None:
+        from .plot import check_figure_path
+        from .sweep import check_fd_grid
+
+        check_figure_path(figure)
+        check_fd_grid(grid)
     # every value checked first, each with its own one-line message (run_sweep repeats this)
     prepared = task.prepare(grid)
     if "h" in grid.given():  # the law must have a usable steady state at every headway swept
@@ -288,7 +305,27 @@ def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
         if progress is not None:
             progress.close()
     print(f"{PROG} {args.command}: {result.summary()}")
+    if figure is not None:
+        print(_fundamental_diagram(task, prepared, result.dataset, figure))
     return 0
+
+
+def _fundamental_diagram(task, grid, dataset, figure) -> str:
+    """Draw the sweep's fundamental diagram to ``figure``; the lines to print about it."""
+    from .plot import save_fundamental_diagram
+    from .sweep import fundamental_diagram
+
+    fd = fundamental_diagram(dataset, task, grid)
+    save_fundamental_diagram(fd, figure)
+    band = ", ".join(f"{lo:.4g}-{hi:.4g}" for lo, hi in fd.unstable) or "none"
+    flat = ", ".join(f"{lo:.4g}-{hi:.4g}" for lo, hi in fd.neutral) or "none"
+    unsettled = np.unique(np.round(fd.density[~fd.settled], 4))
+    odd = np.unique(np.round(fd.disagreements, 4))
+    lines = [f"fundamental diagram: {figure}",
+             f"  predicted linearly unstable (veh/km): {band}; neutral (V' = 0): {flat}",
+             f"  runs not settled at (veh/km): {', '.join(f'{x:.4g}' for x in unsettled) or 'none'}",
+             f"  runs disagreeing with the prediction at (veh/km): {', '.join(f'{x:.4g}' for x in odd) or 'none'}"]
+    return "\n".join(lines)
 
 
 def _interrupted(state: dict) -> int:
