@@ -317,7 +317,8 @@ def mean_flow(v: npt.ArrayLike, L: float) -> float:
     return float(3600.0 * v.shape[-1] / L * v.mean())
 
 
-def wave_speed(v: npt.ArrayLike, interval: float, L: float, min_std: float = WAVE_MIN_STD) -> float:
+def wave_speed(v: npt.ArrayLike, interval: float, L: float, cells: int = 1,
+               min_std: float = WAVE_MIN_STD) -> float:
     """Propagation speed (km/h, negative upstream) of the dominant wave in a ring's speeds.
 
     Parameters
@@ -328,14 +329,18 @@ def wave_speed(v: npt.ArrayLike, interval: float, L: float, min_std: float = WAV
         Seconds between samples.
     L : float
         Ring length, m.
+    cells : int
+        The ring is this many copies of one cell of vehicles: a wave then has at most
+        ``cells // 2`` crests around the ring (higher harmonics in vehicle number are the
+        pattern within a cell, not a wave); ``1`` (a cell as long as the ring): up to ``M // 2``.
     min_std : float
         Below this standard deviation of the speeds (m/s) there is no wave: ``nan``.
 
     Returns
     -------
     float
-        ``3.6 (vbar - omega L / (2 pi k))``: ``k`` the Fourier mode (waves around the ring) of
-        largest mean power, ``omega`` the least-squares slope of its unwrapped phase (see the
+        ``3.6 (vbar - omega L / (2 pi k))``: ``k`` the Fourier mode (waves around the ring, over
+        vehicle numbers) of largest mean power, ``omega`` the least-squares slope of its unwrapped phase (see the
         module docstring); ``nan`` without a wave, with fewer than three samples, a
         non-finite speed or fewer than two vehicles. The phase must advance by less than
         ``pi`` between samples: the wave moves less than half its length (``M / (2 k)``
@@ -353,7 +358,8 @@ def wave_speed(v: npt.ArrayLike, interval: float, L: float, min_std: float = WAV
         return math.nan
     if not np.std(v) >= min_std:
         return math.nan
-    modes = np.fft.rfft(v, axis=1)[:, 1:]  # k = 1 .. M // 2
+    top = v.shape[1] // 2 if cells <= 1 else max(1, int(cells) // 2)
+    modes = np.fft.rfft(v, axis=1)[:, 1:top + 1]  # k = 1 .. top crests around the ring
     k = int(np.argmax(np.mean(np.abs(modes) ** 2, axis=0))) + 1
     phase = np.unwrap(np.angle(modes[:, k - 1]))
     t = np.arange(v.shape[0]) * float(interval)

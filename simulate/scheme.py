@@ -42,19 +42,30 @@ law without damping has no stable steady state to protect). For the OVM ring of 
 and so are the nonlinear modifications; the limit is a necessary condition for a meaningful run,
 not a guarantee.
 
-Within that limit the scheme still shifts growth rates. On the test equation one step
-multiplies the squared amplitude by ``det A = 1 - c dt + k dt^2 / 2``, so the scheme's growth
-rate is ``ln(det A) / (2 dt) = -c / 2 + dt (k - c^2) / 4 + O(dt^2)`` against the exact
-``-c / 2``: a root ``lambda = -c/2 + i omega`` of a weakly damped mode is moved right by about
-``dt omega^2 / 4``. :func:`growth_bias` estimates this for every Fourier mode of a run from the
-stability engine's rightmost root of that mode (:func:`stability.spectrum`, at the run's
-headway, sensitivity and delays): a mode the model damps by less than ``dt omega^2 / 4`` may
-grow in the simulation, so a linearly stable ring may fail to settle because of ``dt`` alone.
-Each mode is held to its own margin (``-Re lambda`` against ``dt (Im lambda)^2 / 4``):
-comparing the ring's fastest frequency with its smallest margin pairs numbers of different
-modes and warns far too often (the reaction-time OVM below settles at ``dt = 0.02`` s although
-its fastest mode, ``3.55`` rad/s, and its smallest margin, ``0.0034`` 1/s, would fail that
-test at every ``dt`` above ``0.0011`` s).
+Within that limit the scheme still shifts growth rates. In a Fourier mode whose state is
+multiplied by ``z = exp(mu dt)`` per step, the position update gives
+``v = (2 / dt) (z - 1) / (z + 1) x = (mu + O(dt^2)) x`` and the speed update
+``(z - 1) / dt v = acc`` with ``(z - 1) / dt = mu + mu^2 dt / 2 + O(dt^2)``; a delay of a whole
+number of steps is read exactly (``z^-m = exp(-mu tau)``). The scheme's roots therefore solve
+``det[P(mu) + (dt mu^3 / 2) I] = O(dt^2)``, ``P(lambda) = lambda^2 I - ...`` the engine's mode
+matrix (:meth:`stability.LinearRing.mode_matrix`), and to first order in ``dt`` a root
+``lambda`` of the model moves by ::
+
+    delta = -(dt lambda^3 / 2) (u^H w) / (u^H P'(lambda) w),
+
+``u``, ``w`` the left and right null vectors of ``P(lambda)``. On the oscillator
+``x'' = -c x' - k x`` (``lambda = -c/2 + i omega``) this is ``Re delta = dt (omega^2 - 3 c^2 / 4) / 4``,
+the expansion of ``ln(det A) / (2 dt)`` above, and about ``dt omega^2 / 4`` for a weakly damped
+mode; with a reaction time the shift of the fast modes is up to about twice that.
+:func:`growth_bias` evaluates it for every Fourier mode of a run at the stability engine's
+rightmost root of that mode (:func:`stability.spectrum`, at the run's headway, sensitivity and
+delays): a mode the model damps by less than ``Re delta`` grows in the simulation, so a
+linearly stable ring may fail to settle because of ``dt`` alone. Each mode is held to its own
+margin: comparing the ring's fastest frequency with its smallest margin pairs numbers of
+different modes and warns far too often (the reaction-time OVM below settles at ``dt = 0.02``
+s although its fastest mode, ``3.55`` rad/s, and its smallest margin, ``0.0034`` 1/s, would
+fail that test at every ``dt`` above ``0.0011`` s). Interpolated (fractional-step) delays add
+an error of second order, left out.
 
 Examples
 --------
@@ -66,7 +77,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import cast
 
 import numpy as np
 
@@ -75,7 +85,8 @@ from stability.equilibrium import term_headways
 
 from .config import RingConfig
 
-__all__ = ["scheme_is_stable", "StepLimit", "step_limit", "GrowthBias", "growth_bias", "MAX_BIAS_MODES"]
+__all__ = ["scheme_is_stable", "StepLimit", "step_limit", "GrowthBias", "growth_bias", "scheme_shift",
+           "MAX_BIAS_MODES"]
 
 #: At most this many Fourier modes (evenly spaced, both ends kept) enter :func:`growth_bias`.
 MAX_BIAS_MODES = 128
@@ -181,7 +192,7 @@ def step_limit(config: RingConfig) -> StepLimit:
 
 @dataclass(frozen=True)
 class GrowthBias:
-    """The scheme's growth-rate bias against the margin of every Fourier mode (:func:`growth_bias`).
+    """The scheme's growth-rate shift against the margin of every Fourier mode (:func:`growth_bias`).
 
     Attributes
     ----------
@@ -191,16 +202,20 @@ class GrowthBias:
         Mode angles per cell, rad.
     roots : ndarray of complex
         Rightmost characteristic root of each mode, 1/s (the translation root excluded).
+    shift : ndarray of complex
+        First-order shift of each root by the scheme, 1/s (see the module docstring).
     """
 
     dt: float
     theta: np.ndarray
     roots: np.ndarray
+    shift: np.ndarray
 
     @property
     def bias(self) -> np.ndarray:
-        """``dt (Im lambda)^2 / 4`` per mode, 1/s."""
-        return cast(np.ndarray, self.dt * self.roots.imag ** 2 / 4.0)
+        """``Re delta`` per mode: how much faster the mode grows in the run, 1/s."""
+        bias: np.ndarray = self.shift.real
+        return bias
 
     @property
     def margin(self) -> np.ndarray:
@@ -215,8 +230,9 @@ class GrowthBias:
 
     @property
     def at_risk(self) -> np.ndarray:
-        """Modes that decay in the model by less than the bias (they may grow in the run)."""
-        return cast(np.ndarray, (self.margin > 0) & (self.bias >= self.margin))
+        """Modes that decay in the model by less than the bias (they grow in the run)."""
+        risk: np.ndarray = (self.margin > 0) & (self.bias >= self.margin)
+        return risk
 
     @property
     def verdict_may_depend_on_dt(self) -> bool:
@@ -225,26 +241,51 @@ class GrowthBias:
 
     @property
     def max_dt(self) -> float:
-        """The step (s) at which the first mode's bias reaches its margin (``inf`` if none can)."""
-        om2 = self.roots.imag ** 2
-        ok = (self.margin > 0) & (om2 > 0)
-        return float(np.min(4.0 * self.margin[ok] / om2[ok])) if ok.any() else math.inf
+        """The step (s) at which the first mode's bias reaches its margin, to first order
+        (``inf`` if none can)."""
+        rate = self.bias / self.dt  # the shift is proportional to dt
+        ok = (self.margin > 0) & (rate > 0)
+        return float(np.min(self.margin[ok] / rate[ok])) if ok.any() else math.inf
 
     def message(self) -> str:
         """One line: the mode most at risk, its bias and margin, and the step that avoids it."""
-        risk = np.flatnonzero(self.at_risk)
-        i = int(risk[np.argmax(self.bias[risk] / self.margin[risk])]) if risk.size else \
-            int(np.argmax(self.bias / np.where(self.margin > 0, self.margin, np.inf)))
-        return (f"time step dt = {self.dt:g} s: the scheme's growth-rate bias dt omega^2/4 = "
+        ratio = np.where(self.margin > 0, self.bias / np.where(self.margin > 0, self.margin, 1.0), -np.inf)
+        i = int(np.argmax(ratio))
+        return (f"time step dt = {self.dt:g} s: the scheme's growth-rate bias (about dt omega^2/4) "
                 f"{self.bias[i]:.3g} 1/s exceeds the stability margin {self.margin[i]:.3g} 1/s of mode "
-                f"theta = {self.theta[i]:.3g} (omega = {self.roots[i].imag:.3g} rad/s; {int(self.at_risk.sum())} "
-                f"of {self.theta.size} modes): whether the run settles may depend on dt; "
-                f"dt < {self.max_dt:.2g} s keeps every mode's bias below its margin")
+                f"theta = {self.theta[i]:.3g} (omega = {abs(self.roots[i].imag):.3g} rad/s; "
+                f"{int(self.at_risk.sum())} of {self.theta.size} modes): whether the run settles may "
+                f"depend on dt; dt < {self.max_dt:.2g} s keeps every mode's bias below its margin")
+
+
+def scheme_shift(ring, lam: complex, theta: float, h: float, a: float, dt: float) -> complex:
+    """First-order shift ``delta`` of the root ``lam`` of mode ``theta`` by the modified Euler
+    step ``dt`` (see the module docstring).
+
+    Examples
+    --------
+    >>> from stability import Arrangement, LinearRing, PlatoonModel, mode_roots
+    >>> ring = LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1))
+    >>> lam = mode_roots(ring, np.pi, 22.0, 0.1).rightmost
+    >>> d = scheme_shift(ring, lam, np.pi, 22.0, 0.1, 0.01)
+    >>> c, k = 0.1, 2 * 0.1 * np.pi / 3       # theta = pi: lambda^2 + a lambda + 2 a V'(22) = 0
+    >>> omega2 = k - c ** 2 / 4
+    >>> round(d.real / (0.01 * (omega2 - 0.75 * c ** 2) / 4), 6)   # the oscillator's dt (omega^2 - 3 c^2/4) / 4
+    1.0
+    """
+    lam = complex(lam)
+    P = ring.mode_matrix(np.array([lam]), theta, h, a)[0]
+    step = 1e-6 * max(1.0, abs(lam))
+    dP = (ring.mode_matrix(np.array([lam + step]), theta, h, a)[0]
+          - ring.mode_matrix(np.array([lam - step]), theta, h, a)[0]) / (2 * step)
+    U, _, Vh = np.linalg.svd(P)
+    u, w = U[:, -1], Vh[-1].conj()
+    return complex(-(dt * lam ** 3 / 2) * (u.conj() @ w) / (u.conj() @ dP @ w))
 
 
 def growth_bias(config: RingConfig) -> GrowthBias:
-    """The rightmost root of every Fourier mode of a run's ring, from :mod:`stability`, with the
-    scheme's bias (see the module docstring).
+    """The rightmost root of every Fourier mode of a run's ring, from :mod:`stability`, and the
+    scheme's shift of each (see the module docstring).
 
     The ring's modes (:func:`stability.ring_modes` of its cells; at most
     :data:`MAX_BIAS_MODES` of them, evenly spaced) at the run's headway and sensitivity, exact
@@ -256,8 +297,8 @@ def growth_bias(config: RingConfig) -> GrowthBias:
     >>> cfg = RingConfig(PlatoonModel("ovm", reaction_delay=0.3), Arrangement.uniform(1),
     ...                  vehicles=20, L=440.0, a=2.25, dt=0.05)
     >>> gb = growth_bias(cfg)
-    >>> gb.linearly_stable, gb.verdict_may_depend_on_dt, round(gb.max_dt, 3)
-    (True, True, 0.028)
+    >>> gb.linearly_stable, gb.verdict_may_depend_on_dt, round(gb.max_dt, 4)
+    (True, True, 0.0207)
     >>> growth_bias(cfg.replace(dt=0.01)).verdict_may_depend_on_dt
     False
     """
@@ -267,6 +308,10 @@ def growth_bias(config: RingConfig) -> GrowthBias:
     if theta.size > MAX_BIAS_MODES:
         theta = theta[np.unique(np.round(np.linspace(0, theta.size - 1, MAX_BIAS_MODES)).astype(int))]
     ring = LinearRing(config.model, config.arrangement)
-    roots = np.asarray(spectrum(ring, config.headway, config.a, theta).values, dtype=complex)
-    keep = np.isfinite(roots)  # a mode without a root (a cell of one vehicle at theta = 0)
-    return GrowthBias(float(config.dt), theta[keep], roots[keep])
+    h, a = config.headway, config.a
+    roots = np.asarray(spectrum(ring, h, a, theta).values, dtype=complex)
+    keep = np.isfinite(roots)  # a mode without a root found
+    theta, roots = theta[keep], roots[keep]
+    shift = np.array([scheme_shift(ring, lam, th, h, a, config.dt) for lam, th in zip(roots, theta)],
+                     dtype=complex)
+    return GrowthBias(float(config.dt), theta, roots, shift)
