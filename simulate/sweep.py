@@ -542,7 +542,8 @@ def fundamental_diagram(dataset: Any, task: SimulationTask, grid: Grid, points: 
             neutral.append((1000.0 / min(h_lo, hi), 1000.0 / lo))
         if hi > h_hi:
             neutral.append((1000.0 / hi, 1000.0 / max(h_hi, lo)))
-    label = f"{model.label}; {arrangement_words(cell)}, {vehicles} vehicles, a = {a:g} 1/s"
+    ring = f"{arrangement_words(cell)}, " if model.connection != "ovm" else ""
+    label = f"{model.label}; {ring}{vehicles} vehicles, a = {a:g} 1/s"
     return FundamentalDiagram(density.ravel(), flow.ravel(), speed.ravel(), settled.ravel(),
                               1000.0 / curve_h, 3.6 * curve_v * 1000.0 / curve_h, curve_v, unstable, label,
                               tuple(sorted(neutral)))

@@ -270,3 +270,32 @@ def test_old_max_acceleration_flag_still_works_for_one_release(capsys):
     assert cfg.a_max == 2.5
     assert "--a-max is deprecated" in capsys.readouterr().err
     assert config_from_args(build_parser().parse_args(["--acc-max", "2.5"])).a_max == 2.5
+
+
+@pytest.mark.parametrize("dt, warns, settles", [("0.05", True, False), ("0.025", True, False), ("0.01", False, True)])
+def test_time_step_warning_for_a_linearly_stable_ring(dt, warns, settles):
+    """The issue's example: a reaction-time OVM that is linearly stable settles at dt = 0.01 s
+    but not at 0.05 s; the warning comes before the run, exactly where the verdict changes."""
+    proc = run("--model", "ovm", "--N", "1", "--vehicles", "20", "--L", "440", "--a", "2.25",
+               "--reaction-delay", "0.3", "--linear", "--dt", dt, "--format", "json")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert (len(lines) == 1 and "may depend on dt" in lines[0] and "bias" in lines[0]) == warns, proc.stderr
+    assert (proc.stderr == "") == (not warns)
+    assert json.loads(proc.stdout)["settled"] == settles
+
+
+def test_json_summary_has_the_observables():
+    proc = run("--model", "none", "--N", "2", "--vehicles", "40", "--L", "880", "--T", "600", "--format", "json")
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    for key, kind in [("braking_events", int), ("braking_time", float), ("vehicles_braked", int),
+                      ("stopped_fraction", float), ("jams", int), ("wave_speed_kmh", float),
+                      ("mean_speed", float), ("mean_flow", float), ("speed_std", float), ("window_start", float)]:
+        assert isinstance(s[key], kind), key
+    assert s["window_start"] == 400.0 and s["jams"] >= 1 and s["wave_speed_kmh"] < 0
+    assert s["mean_flow"] == pytest.approx(3600 * 40 / 880 * s["mean_speed"])
+    settled = json.loads(run("--model", "front", "--N", "4", "--format", "json").stdout)
+    assert settled["settled"] and settled["wave_speed_kmh"] is None and settled["jams"] == 0  # no wave
+    text = run("--model", "none", "--N", "2", "--vehicles", "40", "--L", "880", "--T", "600").stdout
+    assert "emergency-braking episodes" in text and "km/h" in text and "veh/h" in text

@@ -92,6 +92,10 @@ def test_points_equal_ringsim_runs_with_their_seed():
             assert float(pt["final_spread"]) == m.final_spread
             assert float(pt["min_headway"]) == m.min_headway
             assert int(pt["braking_events"]) == m.braking_events
+            for name in ("braking_time", "vehicles_braked", "stopped_fraction", "jams", "wave_speed_kmh",
+                         "mean_speed", "mean_flow", "speed_std"):
+                assert np.array_equal(pt[name].values, np.asarray(getattr(m, name), dtype=float),
+                                      equal_nan=True), name
     assert ds["final_spread"].sel(seed=3).values.tolist() != ds["final_spread"].sel(seed=11).values.tolist()
 
 
@@ -243,6 +247,83 @@ def test_stability_cli_errors(args, match, capsys, tmp_path):
     err = capsys.readouterr().err
     assert err.startswith("platoon-sweep: error: ") and len(err.strip().splitlines()) == 1
     assert match in err and not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--figure", "fd.png"], "needs the density swept"),
+    (["--h", "20,22", "--a", "0.5,0.6", "--figure", "fd.png"], "a is swept too"),
+    (["--h", "20,22", "--figure", "fd.jpg"], "expected a name ending in .png, .pdf or .svg"),
+    (["--h", "20,22", "--figure", "/nonexistent-folder/fd.png"], "does not exist"),
+])
+def test_fundamental_diagram_cli_errors(args, match, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert _main(["simulate", "--T", "10", "--vehicles", "20", "--out", "s.nc", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("platoon-sweep: error: ") and len(err.strip().splitlines()) == 1
+    assert re.search(match, err), err
+    assert not list(tmp_path.iterdir())  # refused before any work
+
+
+def _ovm_band(a: float, vehicles: int) -> tuple[float, float]:
+    """Headways where the OVM ring of ``vehicles`` cars is linearly unstable: mode theta is
+    unstable iff ``a < 2 V'(h) cos^2(theta / 2)`` (the neutral root of
+    ``lambda^2 + a lambda + a V' (1 - e^{i theta}) = 0``), the longest wave first; the cosine
+    OVF (7, 37, 20) has ``V'(h) = (pi / 3) sin(pi (h - 7) / 30)``."""
+    s = a / (2 * np.cos(np.pi / vehicles) ** 2) / (np.pi / 3)
+    x = np.arcsin(s)
+    return 7 + 30 * x / np.pi, 7 + 30 * (np.pi - x) / np.pi
+
+
+@pytest.mark.parametrize("a, vehicles", [(1.5, 60), (1.0, 24)])
+def test_unstable_band_against_the_closed_form(a, vehicles):
+    from simulate.sweep import unstable_headways
+    from stability import Arrangement, PlatoonModel
+
+    lo, hi = _ovm_band(a, vehicles)
+    (b_lo, b_hi), = unstable_headways(PlatoonModel("ovm"), Arrangement.uniform(1), vehicles, a, 8.0, 36.0,
+                                      points=21)
+    assert b_lo == pytest.approx(lo, abs=2e-3) and b_hi == pytest.approx(hi, abs=2e-3)
+
+
+@pytest.mark.slow
+def test_fundamental_diagram_band_agrees_with_the_runs_that_do_not_settle(tmp_path, capsys):
+    """OVM ring of 60 cars at a = 1.5: the unstable band from stability_map against the closed
+    form, and the runs (32 ring lengths, small perturbations, T = 1000 s): every run inside the
+    band fails to settle, every run outside it settles, except where the OVF is flat (beyond
+    h_f = 37 m nothing restores the headways, so a perturbed ring stays perturbed)."""
+    from simulate.sweep import fundamental_diagram
+
+    lo, hi = _ovm_band(1.5, 60)
+    fig = tmp_path / "fd.png"
+    argv = ["simulate", "--model", "ovm", "--N", "1", "--a", "1.5", "--vehicles", "60", "--h", "8.5:39.5:32",
+            "--T", "1000", "--perturbation", "0.5", "--speed-perturbation", "0.5", "--workers", "1",
+            "--quiet", "--out", str(tmp_path / "fd.nc"), "--figure", str(fig)]
+    assert _main(argv) == 0
+    out = capsys.readouterr().out
+    assert fig.stat().st_size > 10000 and "runs disagreeing with the prediction at (veh/km): none" in out
+    band = re.search(r"predicted linearly unstable \(veh/km\): ([\d.]+)-([\d.]+);", out)
+    assert band and float(band[1]) == pytest.approx(1000 / hi, rel=1e-3) and float(band[2]) == pytest.approx(
+        1000 / lo, rel=1e-3)
+    ds = xr.load_dataset(tmp_path / "fd.nc", engine="h5netcdf")
+    h = ds["h"].values
+    inside, flat = (h > lo) & (h < hi), h > 37.0
+    settled = ds["settled"].values
+    assert inside.sum() >= 10 and (~inside & ~flat).sum() >= 10 and flat.sum() >= 2
+    assert not settled[inside].any() and settled[~inside & ~flat].all() and not settled[flat].any()
+    # the library function gives the same diagram: densities, flows on the equilibrium curve where settled
+    task = SimulationTask()
+    grid = task.prepare(Grid.of(connection="ovm", N=1, a=1.5, vehicles=60, h=list(h), T=1000.0,
+                                perturbation=0.5, speed_perturbation=0.5))
+    fd = fundamental_diagram(ds, task, grid, points=31)
+    assert len(fd.unstable) == 1  # edges located to about 1 mm of headway (31 points, two refinements)
+    assert 1000 / fd.unstable[0][1] == pytest.approx(lo, abs=1.5e-3) and 1000 / fd.unstable[0][0] == pytest.approx(
+        hi, abs=1.5e-3)
+    np.testing.assert_allclose(fd.density, 1000 / h)
+    eq_flow = np.interp(fd.density, fd.curve_density[::-1], fd.curve_flow[::-1])
+    np.testing.assert_allclose(fd.flow[settled], eq_flow[settled], rtol=1e-3)
+    std = ds["speed_std"].values  # stop-and-go inside the band, uniform flow outside
+    assert std[inside].min() > 10 * std[~inside & ~flat].max()
+    assert fd.disagreements.size == 0
 
 
 @pytest.mark.parametrize("args, match", [
