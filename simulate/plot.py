@@ -415,8 +415,9 @@ def save_figures(result: SimulationResult, prefix: str | Path, fmt: str = "png",
 def plot_fundamental_diagram(fd: FundamentalDiagram, axes=None):
     """Flow and mean speed against density: the runs, the equilibrium curve and the unstable band.
 
-    Each run is a marker (filled: settled; cross: not settled) at its density with its mean flow
-    and mean speed over the last window; the line is the equilibrium ``q = rho V(1/rho)`` (and
+    Each run is a marker (dot: settled; cross: not settled; open square: predicted unstable but
+    growing too slowly to show within the run) at its density with its mean flow and mean speed
+    over the last window; the line is the equilibrium ``q = rho V(1/rho)`` (and
     ``V(1/rho)``); the red band is where :mod:`stability` predicts the ring linearly unstable,
     the grey one where the optimal velocity function is flat (neutral).
 
@@ -459,9 +460,12 @@ def plot_fundamental_diagram(fd: FundamentalDiagram, axes=None):
             ax.axvspan(lo, hi, color="0.5", alpha=0.15, lw=0,
                        label="neutral: V' = 0" if k == 0 else None)
         ax.plot(fd.curve_density, curve, color="0.3", lw=1.2, label="equilibrium")
-        ok = fd.settled
-        ax.plot(fd.density[ok], runs[ok], "o", color="tab:blue", ms=4, label="run, settled")
-        ax.plot(fd.density[~ok], runs[~ok], "x", color="tab:red", ms=5, label="run, not settled")
+        ok, slow = fd.settled, ~fd.decided
+        ax.plot(fd.density[ok & ~slow], runs[ok & ~slow], "o", color="tab:blue", ms=4, label="run, settled")
+        ax.plot(fd.density[~ok & ~slow], runs[~ok & ~slow], "x", color="tab:red", ms=5, label="run, not settled")
+        if slow.any():
+            ax.plot(fd.density[slow], runs[slow], "s", mfc="none", color="0.4", ms=5,
+                    label="run, growth too slow to show in T")
         ax.set_xlabel("density (veh/km)")
         ax.set_ylabel(ylabel)
         finite = fd.density[np.isfinite(fd.density)]

@@ -53,10 +53,12 @@ from .limits import check_workload, estimate_workload
 from .metrics import BRAKE_GAP, WINDOW, WINDOW_SAMPLE, summary_table
 
 __all__ = ["SimulationTask", "simulation_sweep", "SEED_RULE", "FundamentalDiagram", "fundamental_diagram",
-           "unstable_headways", "check_fd_grid", "FD_AXES"]
+           "unstable_headways", "check_fd_grid", "FD_AXES", "DECIDE_E_FOLDS"]
 
 #: The axes a fundamental diagram's sweep may have: one of ``h`` and ``L`` (the density), and seeds.
 FD_AXES = ("h", "L", "seed")
+#: e-folds of growth (``max Re lambda T``) an unstable run needs to show its prediction.
+DECIDE_E_FOLDS = 3.0
 
 SEED_RULE = ("seed of a point = its seed coordinate (or the fixed seed), used as RingConfig.seed: "
              "the run equals ringsim with the same options and --seed")
@@ -381,9 +383,16 @@ class FundamentalDiagram:
         ring neither settles nor grows.
     label : str
         The model, ring and sensitivity, for titles.
+    growth_rate : ndarray
+        Largest real part of the ring's characteristic roots at each run's density
+        (:func:`stability.spectrum` over its modes), 1/s; 0 where the OVF is flat.
+    T : float
+        Duration of the runs, s.
 
-    A run is predicted to settle outside both kinds of interval (up to what a finite run can
-    decide near their edges, where perturbations decay or grow slowly).
+    A run is predicted to settle outside both kinds of interval. Inside the unstable band, near
+    its edges (or all across a band of slow growth) a perturbation grows too little within
+    ``T`` to show: such a run is not :attr:`decided` (``growth_rate T < DECIDE_E_FOLDS``), and only
+    decided runs count as :attr:`disagreements`.
     """
 
     density: np.ndarray
@@ -396,6 +405,8 @@ class FundamentalDiagram:
     unstable: tuple[tuple[float, float], ...]
     label: str
     neutral: tuple[tuple[float, float], ...] = ()
+    growth_rate: np.ndarray | None = None
+    T: float = math.inf
 
     def predicted_unstable(self, density: Any) -> np.ndarray:
         """Whether each density (veh/km) lies in a predicted unstable interval.
@@ -422,10 +433,20 @@ class FundamentalDiagram:
         return ~(_inside(density, self.unstable) | _inside(density, self.neutral))
 
     @property
+    def decided(self) -> np.ndarray:
+        """Runs whose prediction a run of length ``T`` can show (see the class docstring)."""
+        if self.growth_rate is None:
+            return np.ones(self.density.shape, dtype=bool)
+        slow = self.predicted_unstable(self.density) & (self.growth_rate * self.T < DECIDE_E_FOLDS)
+        decided: np.ndarray = ~slow
+        return decided
+
+    @property
     def disagreements(self) -> np.ndarray:
-        """Densities (veh/km) of the runs whose outcome differs from the prediction
-        (:meth:`predicted_settled`)."""
-        return cast(np.ndarray, self.density[self.settled != self.predicted_settled(self.density)])
+        """Densities (veh/km) of the :attr:`decided` runs whose outcome differs from the
+        prediction (:meth:`predicted_settled`)."""
+        wrong = (self.settled != self.predicted_settled(self.density)) & self.decided
+        return cast(np.ndarray, self.density[wrong])
 
 
 def _inside(density: Any, intervals: Iterable[tuple[float, float]]) -> np.ndarray:
@@ -544,9 +565,22 @@ def fundamental_diagram(dataset: Any, task: SimulationTask, grid: Grid, points: 
             neutral.append((1000.0 / hi, 1000.0 / max(h_hi, lo)))
     ring = f"{arrangement_words(cell)}, " if model.connection != "ovm" else ""
     label = f"{model.label}; {ring}{vehicles} vehicles, a = {a:g} 1/s"
+    growth = _growth_rates(model, cell, vehicles, a, h.ravel())
     return FundamentalDiagram(density.ravel(), flow.ravel(), speed.ravel(), settled.ravel(),
                               1000.0 / curve_h, 3.6 * curve_v * 1000.0 / curve_h, curve_v, unstable, label,
-                              tuple(sorted(neutral)))
+                              tuple(sorted(neutral)), growth, float(fixed["T"]))
+
+
+def _growth_rates(model: Any, cell: Any, vehicles: int, a: float, h: np.ndarray) -> np.ndarray:
+    """``max Re lambda`` over the ring's modes at each headway (0 where the OVF is flat)."""
+    from stability import LinearRing, ring_modes, spectrum
+
+    ring, modes = LinearRing(model, cell), ring_modes(vehicles // cell.size)
+    rates: dict[float, float] = {}
+    for x in np.unique(h):
+        flat = model.base.ovf is not None and not float(model.base.slope(np.array([x]))[0]) > 1e-9
+        rates[float(x)] = 0.0 if flat else float(np.nanmax(spectrum(ring, float(x), a, modes).real.values))
+    return np.array([rates[float(x)] for x in h])
 
 
 def check_fd_grid(grid: Grid) -> None:

@@ -313,7 +313,7 @@ def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
 def _fundamental_diagram(task, grid, dataset, figure) -> str:
     """Draw the sweep's fundamental diagram to ``figure``; the lines to print about it."""
     from .plot import save_fundamental_diagram
-    from .sweep import fundamental_diagram
+    from .sweep import DECIDE_E_FOLDS, fundamental_diagram
 
     fd = fundamental_diagram(dataset, task, grid)
     save_fundamental_diagram(fd, figure)
@@ -321,10 +321,14 @@ def _fundamental_diagram(task, grid, dataset, figure) -> str:
     flat = ", ".join(f"{lo:.4g}-{hi:.4g}" for lo, hi in fd.neutral) or "none"
     unsettled = np.unique(np.round(fd.density[~fd.settled], 4))
     odd = np.unique(np.round(fd.disagreements, 4))
+    open_ = np.unique(np.round(fd.density[~fd.decided], 4))
     lines = [f"fundamental diagram: {figure}",
              f"  predicted linearly unstable (veh/km): {band}; neutral (V' = 0): {flat}",
              f"  runs not settled at (veh/km): {', '.join(f'{x:.4g}' for x in unsettled) or 'none'}",
              f"  runs disagreeing with the prediction at (veh/km): {', '.join(f'{x:.4g}' for x in odd) or 'none'}"]
+    if open_.size:
+        lines.append(f"  unstable but growing too slowly to show in T (max Re lambda T < {DECIDE_E_FOLDS:g}) at (veh/km): "
+                     f"{', '.join(f'{x:.4g}' for x in open_)}")
     return "\n".join(lines)
 
 

@@ -324,6 +324,9 @@ def test_fundamental_diagram_band_agrees_with_the_runs_that_do_not_settle(tmp_pa
     std = ds["speed_std"].values  # stop-and-go inside the band, uniform flow outside
     assert std[inside].min() > 10 * std[~inside & ~flat].max()
     assert fd.disagreements.size == 0
+    # undecided (growth too slow for T): only next to the band's edges
+    slow = fd.density[~fd.decided]
+    assert np.all(np.minimum(np.abs(1000 / slow - lo), np.abs(1000 / slow - hi)) < 1.0)
 
 
 @pytest.mark.parametrize("args, match", [
