@@ -327,8 +327,8 @@ def _fundamental_diagram(task, grid, dataset, figure) -> str:
              f"  runs not settled at (veh/km): {', '.join(f'{x:.4g}' for x in unsettled) or 'none'}",
              f"  runs disagreeing with the prediction at (veh/km): {', '.join(f'{x:.4g}' for x in odd) or 'none'}"]
     if open_.size:
-        lines.append(f"  unstable but growing too slowly to show in T (max Re lambda T < {DECIDE_E_FOLDS:g}) at (veh/km): "
-                     f"{', '.join(f'{x:.4g}' for x in open_)}")
+        lines.append(f"  unstable but growing too slowly to show in T (max Re lambda T < {DECIDE_E_FOLDS:g}) "
+                     f"at (veh/km): {', '.join(f'{x:.4g}' for x in open_)}")
     return "\n".join(lines)
 
 
