@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,9 +20,7 @@ from stability.options import FIGURE_FORMATS
 from stability.plot import arrangement_words
 
 from .result import SimulationResult
-
-if TYPE_CHECKING:
-    from .sweep import FundamentalDiagram
+from .sweep import FundamentalDiagram
 
 __all__ = ["headway_window", "plot_headways", "plot_speed_range", "plot_space_time",
            "plot_summary", "plot_comparison", "common_ylim", "headway_scale", "speed_scale",
@@ -479,8 +476,8 @@ def plot_fundamental_diagram(fd: FundamentalDiagram, axes=None):
 
 
 def check_figure_path(path: str | Path) -> Path:
-    """``path`` if it names a figure file that can be written (a suffix of
-    :data:`FIGURE_FORMATS`, an existing folder); ``ValueError`` otherwise.
+    """``path`` if it names a figure file that can be written (a suffix of ``FIGURE_FORMATS``:
+    png, pdf, svg; an existing folder); ``ValueError`` otherwise.
 
     Examples
     --------

@@ -515,7 +515,7 @@ def fundamental_diagram(dataset: Any, task: SimulationTask, grid: Grid, points: 
     Parameters
     ----------
     dataset : xarray.Dataset
-        The sweep's results (:attr:`~stability.sweeps.SweepRun.dataset`).
+        The sweep's results (the ``dataset`` of its :class:`~stability.sweeps.SweepRun`).
     task : SimulationTask
         The sweep's task (its base law).
     grid : Grid
