@@ -82,7 +82,7 @@ class Summary:
     braking_events : int
         Episodes of emergency braking, summed over vehicles: a vehicle's episode starts when it
         brakes after :data:`BRAKE_GAP` seconds or more without braking (re-entries within that
-        time continue the episode; see the module docstring). Before version 0.2 this counted
+        time continue the episode; see the module docstring). In 0.1.0 this counted
         every entry into the braking state, which grows as ``1 / dt``.
     collisions : int
         Onsets of a headway below the vehicle length.
