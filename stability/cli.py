@@ -27,7 +27,7 @@ PROG = "stabmap"
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``stabmap`` (its options come from :data:`stability.options.OPTIONS`)."""
     from .command import CommandParser
-    from .options import add_format, add_option, add_ovf, add_quiet
+    from .options import add_format, add_option, add_ovf, add_quiet, add_vehicle_options
 
     ap = CommandParser(
         prog=PROG,
@@ -53,7 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_option(g, "base", metavar="{ovm,fvdm,idm,FILE}")
     add_option(g, "base_param", action="append", default=[], metavar="NAME=VALUE")
     add_ovf(g)
+    v = ap.add_argument_group("heterogeneous vehicles (a ring with drawn values needs --ring-vehicles)")
+    add_vehicle_options(v)
+    add_option(v, "seed", type=int, help="seed of the per-vehicle draws of --hdv-param/--cav-param [0]")
     s = ap.add_argument_group("scan")
+    add_option(s, "scan")
     s.add_argument("--h", type=float, nargs="+", default=None, metavar="H", help="headway(s), m")
     s.add_argument("--h-range", type=float, nargs=2, default=None, metavar=("MIN", "MAX"),
                    help="headway range, m [the open interval (h_s, h_f)]")
@@ -80,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
 #: Size limits of one run (``--force`` lifts them): the engine's dense per-mode matrices
 #: are ``n x n`` at every frequency of a grid of a few thousand points.
 _LIMITS = {"cell vehicles": 400, "headways": 100_000, "modes": 50_000, "memory (GiB)": 8.0}
+#: A cell with a chain of platoons (:mod:`stability.chain`) costs O(n): its own vehicle limit.
+_CHAIN_LIMIT = 20_000
 
 
 class UsageError(ValueError):
@@ -89,6 +95,10 @@ class UsageError(ValueError):
 def _check(args) -> None:
     if args.N is not None and args.arrangement is not None:
         raise UsageError("give either --N or --arrangement, not both")
+    if args.ring is not None and (args.N is not None or args.arrangement is not None):
+        raise UsageError("give either --ring or --N/--arrangement, not both (the ring file has the platoons)")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be an integer >= 0, got {args.seed}")
     if args.N is not None and args.N < 1:
         raise UsageError(f"--N must be an integer >= 1, got {args.N}")
     from .options import OPTIONS
@@ -133,6 +143,13 @@ def _check_size(args, arrangement, headways: int) -> None:
     modes = args.theta_points + 1 if args.ring_vehicles is None else args.ring_vehicles // n // 2 + 1
     # per headway and frequency: a few complex arrays over the cell's branches
     memory = 64.0 * headways * n * 6000 / 2**30
+    from .linear import CHAIN_MIN_VEHICLES
+
+    if n >= CHAIN_MIN_VEHICLES and len(arrangement.platoons) >= 3:  # the O(n) chain, headway by headway
+        if n > _CHAIN_LIMIT:
+            raise UsageError(f"this run needs {n} cell vehicles, above the limit {_CHAIN_LIMIT} for one run; "
+                             f"use fewer, or --force to run it anyway")
+        memory, n = 8.0 * 20000 * 4 * n / 2**30, 0  # the factors' phases on one headway's grid
     for name, value in (("cell vehicles", n), ("headways", headways), ("modes", modes),
                         ("memory (GiB)", memory)):
         if value > _LIMITS[name]:
@@ -270,9 +287,15 @@ def run(argv: Sequence[str] | None = None) -> int:
 
     _check(args)
     DelayMethod.parse(args.delay_method)
+    from .vehicles import vehicle_ring
+
     base = resolve_base(args.base, args.base_param, None if args.ovf is None else CosineOVF(*args.ovf))
     arrangement = (parse_arrangement(args.arrangement) if args.arrangement is not None
                    else Arrangement.uniform(4 if args.N is None else args.N))
+    vehicles = vehicle_ring(arrangement, args.base, args.base_param, args.ovf, args.hdv_param, args.cav_param,
+                            args.hdv_base, args.cav_base, args.ring, args.seed)
+    if vehicles is not None:
+        arrangement = vehicles.arrangement
     if args.ring_vehicles is not None and args.ring_vehicles % arrangement.size:
         raise UsageError(f"--ring-vehicles {args.ring_vehicles} is not a multiple of the cell size "
                          f"{arrangement.size} (arrangement {arrangement.label})")
@@ -282,15 +305,19 @@ def run(argv: Sequence[str] | None = None) -> int:
                          reaction_delay=args.reaction_delay)
     h = _headways(args, base)
     _check_size(args, arrangement, h.size)
-    check_headways(base, h)
-    validate_law(base, h)
+    if vehicles is None:
+        check_headways(base, h)
+        validate_law(base, h)
+    else:
+        for law in vehicles.laws:  # each vehicle's own headways are checked with its equilibrium
+            validate_law(law, [law.default_headway_range[0] * 0.5 + law.default_headway_range[1] * 0.5])
     t0 = time.perf_counter()
     progress = None
     if not args.quiet:
         progress = lambda msg: print(f"{PROG}: {msg} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     sm = stability_map(model, arrangement, delays=args.delay, delay_bwd=args.delay_bwd, headways=h,
                        ring_vehicles=args.ring_vehicles, a_max=args.a_max, method=args.delay_method,
-                       theta_points=args.theta_points, progress=progress)
+                       theta_points=args.theta_points, progress=progress, vehicles=vehicles, scan=args.scan)
     crit = _criterion(model, arrangement, args.latex) if args.criterion else None
     if args.format == "json":
         d = sm.to_dict()

@@ -20,6 +20,7 @@ with a coupling matrix ``K`` that depends on neither the headway nor the sensiti
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache, cached_property
@@ -30,10 +31,12 @@ import sympy as sp
 from numpy.typing import ArrayLike
 
 from .arrangement import Arrangement
+from .chain import ChainDeterminant
 from .delays import DelayMethod
-from .equilibrium import equilibrium, term_headways
+from .equilibrium import Equilibrium, equilibrium, term_headways
 from .platoon import PlatoonModel, VehicleLaw
 from .symbols import lam as lam_sym, p as p_sym, tau_b, tau_f, tau_r, theta as theta_sym
+from .vehicles import VehicleRing
 
 __all__ = ["LinearRing", "DelaySystem", "Couplings", "F_h", "F_dv", "F_v"]
 
@@ -41,6 +44,11 @@ __all__ = ["LinearRing", "DelaySystem", "Couplings", "F_h", "F_dv", "F_v"]
 F_h, F_dv, F_v = sp.symbols("f_h f_Delta_v f_v")
 
 _VALUE_SYMBOLS = (p_sym, tau_f, tau_b, tau_r)
+
+#: From this many vehicles per cell the chain determinant (O(n)) replaces dense ones (O(n^3)):
+#: dense pencils (heterogeneous cells, remote delays) and, from the second number on, the
+#: per-frequency eigenvalues of the common-point case (measured: ``benchmarks/bench_chain.py``).
+CHAIN_MIN_VEHICLES, CHAIN_MIN_VEHICLES_COMMON = 16, 64
 
 
 @cache
@@ -173,13 +181,29 @@ class LinearRing:
     f_Delta_v*(-v_{i+0}(t) + v_{i+1}(t)) + f_h*(-x_{i+0}(t) + x_{i+1}(t)) + f_v*v_{i+0}(t)
     """
 
-    def __init__(self, model: PlatoonModel, arrangement: Arrangement) -> None:
+    def __init__(self, model: PlatoonModel, arrangement: Arrangement, vehicles: VehicleRing | None = None,
+                 scan: str = "a") -> None:
+        if vehicles is not None:
+            if vehicles.arrangement != arrangement:
+                raise ValueError(f"the vehicles are for the arrangement {vehicles.arrangement.label}, "
+                                 f"not {arrangement.label}")
+            vehicles.sensitivities(scan, 1.0)  # refuses an unknown scan, or one with no such class
+            if vehicles.is_uniform(scan):  # one law, one a: the homogeneous ring of that law
+                model = dataclasses.replace(model, base=vehicles.laws[0])
+                vehicles = None
         self.model = model
         self.arrangement = arrangement
+        #: The vehicles' own laws and parameters (``None``: every vehicle has the model's base law).
+        self.vehicles = vehicles
+        #: What the sensitivity argument ``a`` of :meth:`partial_values` sets
+        #: (:meth:`.VehicleRing.sensitivities`).
+        self.scan = scan
         self.laws = model.laws(arrangement)
         self.n = arrangement.size
         #: All terms linearized at one point: the fast coupling-matrix path applies.
-        self.common_point = model.delay_target == "headway" or (model.tau_f == 0 and model.tau_b == 0)
+        self.common_point = vehicles is None and (
+            model.delay_target == "headway" or (model.tau_f == 0 and model.tau_b == 0))
+        self._equilibria: dict[float, Any] = {}
         self._linearize()
 
     # -- symbolic linearization -------------------------------------------------------------
@@ -253,9 +277,44 @@ class LinearRing:
         base = self.model.base
         if self.common_point:
             return np.array(base.partials(float(h), float(a)), dtype=float)[None, :]
-        eq = equilibrium(self.model, self.arrangement, float(h), float(a))
+        if self.vehicles is None:
+            eq = equilibrium(self.model, self.arrangement, float(h), float(a))
+            hs = term_headways(self.model, self.laws, eq.headways, eq.speed)
+            return np.array([base.partials(hs[q][k], float(a), speed=eq.speed) for q, k in self._term_points])
+        eq = self.equilibrium(h)
         hs = term_headways(self.model, self.laws, eq.headways, eq.speed)
-        return np.array([base.partials(hs[q][k], float(a), speed=eq.speed) for q, k in self._term_points])
+        q = np.array([q for q, _ in self._term_points])
+        H = np.array([hs[q_][k] for q_, k in self._term_points])
+        sens = self.vehicles.sensitivities(self.scan, float(a))[q]
+        out = np.empty((q.size, 3))
+        law_of = self.vehicles.law_of[q]
+        for L, law in enumerate(self.vehicles.laws):  # one call per distinct law
+            sel = law_of == L
+            out[sel] = np.stack(law.partials(H[sel], sens[sel], speed=np.full(int(sel.sum()), eq.speed)), axis=-1)
+        return out
+
+    def equilibrium(self, h: float) -> Equilibrium:
+        """The steady state at mean headway ``h`` (m): each vehicle's headway and the common speed."""
+        h = float(h)
+        if h not in self._equilibria:
+            if len(self._equilibria) > 512:
+                self._equilibria.clear()
+            self._equilibria[h] = (self.vehicles.equilibrium(self.model, h) if self.vehicles is not None
+                                   else equilibrium(self.model, self.arrangement, h))
+        out: Equilibrium = self._equilibria[h]
+        return out
+
+    @cached_property
+    def sensitivity_form(self) -> tuple[int, int] | None:
+        """``(k, d)``: the partials are polynomials of degree ``d`` in ``a^(1/k)`` for every
+        vehicle (:attr:`.CarFollowingModel.sensitivity_form`), or ``None``."""
+        laws = [self.model.base] if self.vehicles is None else list(self.vehicles.laws)
+        forms = [law.sensitivity_form for law in laws]
+        if any(f is None for f in forms):
+            return None
+        ks = [f[0] for f in forms if f is not None]
+        ds = [f[1] * (2 if f[0] == 1 and max(ks) == 2 else 1) for f in forms if f is not None]
+        return max(ks), max(ds)
 
     def couplings(self, h: float | None = None, a: float | None = None,
                   partials: np.ndarray | None = None) -> Couplings:
@@ -355,8 +414,92 @@ class LinearRing:
 
     def characteristic(self, lam: ArrayLike, theta: float, h: float, a: float,
                        method: DelayMethod | str = "exact") -> np.ndarray:
-        """The characteristic function ``det P(lambda, theta)``, batched over ``lam``."""
+        """The characteristic function ``det P(lambda, theta)``, batched over ``lam``.
+
+        Evaluated through the chain of platoons (:mod:`stability.chain`, O(n)) where the cell
+        has one and that is cheaper, else as a dense determinant.
+        """
+        if self.prefers_chain:
+            lam = np.asarray(lam, dtype=complex)
+            out = np.exp(self.log_characteristic(lam.ravel(), theta, method, self.partial_values(h, a)))
+            return cast(np.ndarray, out.reshape(lam.shape))
         return cast(np.ndarray, np.linalg.det(self.mode_matrix(lam, theta, h, a, method)))  # numpy: Any
+
+    @cached_property
+    def chain(self) -> ChainDeterminant | None:
+        """The cell as a cyclic chain of platoons (``None`` with fewer than three platoons)."""
+        return ChainDeterminant.build(self.laws)
+
+    @cached_property
+    def _chain_slots(self) -> np.ndarray:
+        assert self.chain is not None
+        return self.chain.slots(self._row, self._col)
+
+    @property
+    def prefers_chain(self) -> bool:
+        """Whether the O(n) chain determinant is cheaper than a dense one for this cell."""
+        limit = CHAIN_MIN_VEHICLES_COMMON if self.common_point else CHAIN_MIN_VEHICLES
+        return self.n >= limit and self.chain is not None
+
+    def log_characteristic(self, lam: ArrayLike, theta: ArrayLike, method: DelayMethod | str,
+                           partials: np.ndarray, row_of: ArrayLike | None = None) -> np.ndarray:
+        """``log det P(lambda, theta)`` at points ``lam`` (1-D), any branch of the phase.
+
+        Parameters
+        ----------
+        lam : array_like of complex, shape (N,)
+        theta : float or array_like, shape (R,)
+            Mode angle, one per row of ``partials``.
+        method : DelayMethod or str
+        partials : ndarray, shape (points, 3) or (R, points, 3)
+            ``(f_h, f_dv, f_v)`` at each linearization point (:meth:`partial_values`), one set
+            per row.
+        row_of : array_like of int, shape (N,), optional
+            The row each point uses (default: row 0).
+
+        Uses the chain of platoons where there is one (:attr:`chain`), else dense determinants.
+        """
+        method = DelayMethod.parse(method)
+        lam = np.ascontiguousarray(np.asarray(lam, dtype=complex).ravel())
+        pv = np.asarray(partials, dtype=float)
+        pv = pv[None] if pv.ndim == 2 else pv
+        th = np.broadcast_to(np.asarray(theta, dtype=float), (pv.shape[0],))
+        rows = np.zeros(lam.size, dtype=np.int64) if row_of is None else np.asarray(row_of, dtype=np.int64)
+        if self.chain is None:
+            out = np.empty(lam.size, dtype=complex)
+            for r in np.unique(rows):
+                sel = rows == r
+                sign, logabs = np.linalg.slogdet(self.mode_matrix(lam[sel], float(th[r]), 0.0, 0.0, method,
+                                                                  partials=pv[r]))
+                with np.errstate(divide="ignore"):
+                    out[sel] = logabs + np.log(sign)
+            return out
+        return self.chain_factors(lam, th, method, pv, rows)[0]
+
+    def chain_factors(self, lam: ArrayLike, theta: ArrayLike, method: DelayMethod | str, partials: np.ndarray,
+                      row_of: ArrayLike | None = None,
+                      sigma: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``log det P`` and the phases of its factors through the chain of platoons
+        (:meth:`.ChainDeterminant.evaluate`); arguments as :meth:`log_characteristic`, or, with
+        ``sigma`` (one value per point), ``partials`` of shape ``(R, points, 3, D)``: their
+        coefficients as polynomials in ``sigma``, lowest power first."""
+        if self.chain is None:
+            raise ValueError("this cell has no chain of platoons (fewer than three platoons)")
+        method = DelayMethod.parse(method)
+        lam = np.ascontiguousarray(np.asarray(lam, dtype=complex).ravel())
+        pv = np.asarray(partials, dtype=float)
+        if sigma is None:
+            pv = (pv[None] if pv.ndim == 2 else pv)[..., None]
+        th = np.broadcast_to(np.asarray(theta, dtype=float), (pv.shape[0],))
+        rows = np.zeros(lam.size, dtype=np.int64) if row_of is None else np.asarray(row_of, dtype=np.int64)
+        coef = (self._factor[None, None, :] * np.moveaxis(pv[:, self._point, self._partial, :], -1, 1)
+                * np.exp(1j * th[:, None, None] * self._shift[None, None, :]))
+        lag_index = np.searchsorted(np.array(self.lags), self._lag)
+        delay = np.stack([method.factor(lam, lag) for lag in self.lags], axis=-1)
+        reaction = method.factor(lam, self.reaction_delay) * np.ones(lam.size)
+        return self.chain.evaluate(lam, rows, coef, self._chain_slots, lag_index.astype(np.int64),
+                                   self._kind.astype(np.int64), delay, reaction,
+                                   None if sigma is None else np.asarray(sigma, dtype=float).ravel())
 
     def delay_system(self, theta: float, h: float, a: float) -> DelaySystem:
         """Mode ``theta`` as a first-order delay system in ``u = (xi, xi')`` (exact delays)."""

@@ -34,6 +34,7 @@ from .neutral import NeutralSolver, StableSet
 from .options import default
 from .platoon import PlatoonModel
 from .roots import ring_modes
+from .vehicles import VehicleRing
 
 if TYPE_CHECKING:  # xarray is imported where it is used: ``import stability`` stays light
     import xarray
@@ -111,6 +112,10 @@ class StabilityMap:
     curves: list[NeutralCurve]
     theorem_label: str | None = None
     notes: list[str] = field(default_factory=list)
+    #: What ``stable_a`` is an interval of (:data:`stability.vehicles.SCANS`).
+    scan: str = "a"
+    #: The vehicles' own laws and parameters, for a heterogeneous ring.
+    vehicles: VehicleRing | None = None
 
     @property
     def certified(self) -> bool:
@@ -128,7 +133,7 @@ class StabilityMap:
         return {
             "model": m.connection,
             "version": version(),
-            "scan": "a",
+            "scan": self.scan,
             "certified": self.certified,
             "base": m.base.name,
             "arrangement": self.arrangement.label,
@@ -142,6 +147,9 @@ class StabilityMap:
             "theorem_label": self.theorem_label,
             "notes": self.notes,
             "curves": [c.to_dict() for c in self.curves],
+            **({} if self.vehicles is None else {"vehicles": {
+                "hdv": self.vehicles.hdv.describe(), "cav": self.vehicles.cav.describe(),
+                "seed": int(self.vehicles.seed), "count": self.vehicles.size}}),
         }
 
     def to_json(self, **kw: Any) -> str:
@@ -293,6 +301,8 @@ def stability_map(
     method: DelayMethod | str = _METHOD,
     theta_points: int = _THETA_POINTS,
     progress: Callable[[str], None] | None = None,
+    vehicles: VehicleRing | None = None,
+    scan: str = "a",
 ) -> StabilityMap:
     """Exact stable intervals of ``a`` across headways, one curve per delay.
 
@@ -320,6 +330,14 @@ def stability_map(
         Continuum only: number of mode angles in ``(0, pi]``.
     progress : callable, optional
         Receives one line of text per finished curve.
+    vehicles : VehicleRing, optional
+        The vehicles' own laws and parameters (:mod:`stability.vehicles`) for ``arrangement``.
+        With values drawn per vehicle the ring is taken whole (``ring_vehicles`` needed): one
+        cell of ``M`` vehicles, each drawn on its own.
+    scan : {"a", "cav.a", "hdv.a"}
+        With ``vehicles``: what ``stable_a`` is an interval of (:meth:`.VehicleRing.sensitivities`):
+        the mean sensitivity of the ring with every vehicle's ``a`` in proportion, that of the
+        CAVs with the HDVs at their own ``a``, or the converse.
 
     Examples
     --------
@@ -332,6 +350,20 @@ def stability_map(
     method = DelayMethod.parse(method)
     if not (np.isfinite(a_max) and a_max > 0):
         raise ValueError(f"a_max must be > 0, got {a_max}")
+    if vehicles is not None and vehicles.arrangement != arrangement:
+        raise ValueError(f"the vehicles are for the arrangement {vehicles.arrangement.label}, not {arrangement.label}")
+    if vehicles is None and scan != "a":
+        raise ValueError(f"--scan {scan} needs CAV and HDV classes (--hdv-param, --cav-param, --ring)")
+    if vehicles is not None and (vehicles.random or vehicles.rows is not None):
+        if ring_vehicles is None:
+            raise ValueError("a ring whose vehicles are drawn or given one by one needs a finite ring "
+                             "(--ring-vehicles M)")
+        if ring_vehicles % arrangement.size:
+            raise ValueError(f"ring vehicles M={ring_vehicles} is not a multiple of the cell size "
+                             f"{arrangement.size} (arrangement {arrangement.label})")
+        vehicles = vehicles.repeated(ring_vehicles // arrangement.size)
+        arrangement = vehicles.arrangement
+    heterogeneous = vehicles is not None and not vehicles.is_uniform(scan)
     if ring_vehicles is not None:
         if isinstance(ring_vehicles, bool) or int(ring_vehicles) != ring_vehicles or ring_vehicles < 1:
             raise ValueError(f"ring vehicles M must be a positive integer, got {ring_vehicles!r}")
@@ -341,12 +373,16 @@ def stability_map(
         modes = ring_modes(ring_vehicles // arrangement.size)
     else:
         modes = continuum_modes(theta_points)
+    if vehicles is not None and not heterogeneous:  # one law and one a: the homogeneous ring
+        model = dataclasses.replace(model, base=vehicles.laws[0])
+        vehicles = None
     h = default_headways(model) if headways is None else np.asarray(headways, dtype=float)
-    check_headways(model.base, h)
+    if not heterogeneous:
+        check_headways(model.base, h)
     slopes = model.base.slope(h)
-    has_slope = model.base.ovf is not None
+    has_slope = model.base.ovf is not None and not heterogeneous
     # Wilson & Ward's test is for strings of identical undelayed vehicles: HDV-only cells
-    hdv_string = (ring_vehicles is None and not model.reaction_delay
+    hdv_string = (ring_vehicles is None and not model.reaction_delay and not heterogeneous
                   and (model.connection == "ovm" or not any(pl.cav for pl in arrangement.platoons)))
     printed = None
     curves = []
@@ -356,10 +392,10 @@ def stability_map(
     else:
         variants = [dataclasses.replace(model, delay=float(d), delay_bwd=delay_bwd) for d in delays]
     for m in variants:
-        ring = LinearRing(m, arrangement)
+        ring = LinearRing(m, arrangement, vehicles, scan)
         solver = NeutralSolver(ring, modes, a_max, method)
         sets: list[StableSet] = solver.solve(h)
-        printed = printed_criterion(m, arrangement)
+        printed = None if heterogeneous else printed_criterion(m, arrangement)
         lw = _longwave(m, arrangement, ring, method)
         points = []
         for k, st in enumerate(sets):
@@ -399,7 +435,7 @@ def stability_map(
         if progress is not None:
             progress(f"delay {m.tau_f:g} s: {len(points)} headways done")
     return StabilityMap(model, arrangement, ring_vehicles, float(a_max), method, curves,
-                        printed.label if printed else None, notes)
+                        printed.label if printed else None, notes, scan, vehicles)
 
 
 def _disagreements(label: str | None, kind: str, model: PlatoonModel, points: list[StabilityPoint], a_max: float,

@@ -46,6 +46,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -170,14 +171,17 @@ class NeutralSolver:
         self.a_max = float(a_max)
         self.method = DelayMethod.parse(method)
         base = ring.model.base
-        form = base.sensitivity_form
+        form = ring.sensitivity_form
         if form is None:
             raise NotImplementedError(
                 f"{base.name}: the partial derivatives at the steady state are not polynomials in a "
                 f"or sqrt(a) (or the steady state depends on a); the neutral-stability solver needs one")
         self._k, self._degree = form
-        self._fast = ring.common_point
-        if self._degree > 1 and not self._fast:
+        #: long cells with a chain of platoons: O(n) determinants, crossings as their zeros in
+        #: the (omega, sigma) plane (:meth:`_scan_chain`) instead of per-frequency eigenvalues
+        self._chain = ring.prefers_chain
+        self._fast = ring.common_point and not self._chain
+        if self._degree > 1 and not (self._fast or self._chain):
             raise NotImplementedError(f"{base.name}: a law non-affine in a is supported with delays on "
                                       f"whole headways only (delay target 'headway')")
         #: the scan variable sigma = a^(1/k) and its upper end
@@ -356,6 +360,33 @@ class NeutralSolver:
             retry = [i for i in retry if not sets[i].certified]
         return [dataclasses.replace(sets[i], h=float(x)) for x, i in zip(h_all, np.ravel(inverse))]
 
+    def unstable_roots(self, h: float, a: float) -> int | None:
+        """Roots with ``Re lambda > 0`` over every mode at one headway ``h`` and sensitivity ``a``
+        (translation root excluded; modes ``theta`` and ``-theta`` both counted), by the argument
+        principle; ``None`` where a count did not resolve. Cheaper than :meth:`solve` when only
+        the verdict at one point is wanted.
+
+        Examples
+        --------
+        >>> from stability import PlatoonModel, Arrangement, LinearRing
+        >>> from stability.roots import ring_modes
+        >>> s = NeutralSolver(LinearRing(PlatoonModel("ovm"), Arrangement.uniform(1)), ring_modes(20), 5.0)
+        >>> s.unstable_roots(22.0, 1.0), s.unstable_roots(22.0, 3.0)     # 2 V'(22) = 2.09
+        (10, 0)
+        """
+        if not (0 < a <= self.a_max):
+            raise ValueError(f"sensitivity a={a:g} outside (0, a_max={self.a_max:g}]")
+        C = self._coefficients(np.array([float(h)]))
+        R = self._radius(C)
+        s = np.array([float(a) ** (1.0 / self._k)])
+        total = 0
+        for mi, theta in enumerate(self.modes):
+            cnt = int(self._mode_count(theta, bool(self._real_mode[mi]), R, self._low_frequency(theta, C), C, s)[0])
+            if cnt < 0:
+                return None
+            total += self._weight(mi) * cnt
+        return total
+
     def _solve_certified(self, h: np.ndarray, C: np.ndarray, fine: int,
                          progress: Callable[[int, int], object] | None = None) -> list[StableSet]:
         """One pass: crossings and anchor counts, intervals, then the counts that certify them."""
@@ -369,7 +400,8 @@ class NeutralSolver:
         for mi, theta in enumerate(self.modes):
             real = bool(self._real_mode[mi])
             w_lo = self._low_frequency(theta, C)
-            pending.append(self._scan(mi, theta, real, R, w_lo, C, fine))
+            scan = self._scan_chain if self._chain else self._scan
+            pending.append(scan(mi, theta, real, R, w_lo, C, fine))
             cnt = self._mode_count(theta, real, R, w_lo, C, s_top)
             resolved &= cnt >= 0
             anchor += self._weight(mi) * np.maximum(cnt, 0)
@@ -501,8 +533,15 @@ class NeutralSolver:
             ab = self._branches_polynomial(lam, Dr, kappa, C)
         else:
             P0, P1 = self._branches_generic(theta, lam, C)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ab = np.linalg.eigvals(-np.linalg.solve(P1, P0))
+            try:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    ab = np.linalg.eigvals(-np.linalg.solve(P1, P0))
+            except np.linalg.LinAlgError:  # rows free of a (vehicles held while others scan):
+                from scipy.linalg import eigvals  # the pencil's infinite eigenvalues are no branch
+
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    ab = np.array([eigvals(-P0[i, g], P1[i, g]) for i in range(P0.shape[0])
+                                   for g in range(P0.shape[1])]).reshape(P0.shape[:3])
         ab = match_branches(np.where(np.isfinite(ab), ab, 1e300))
         # branches at sigma < 0 are no parameter values and would give spurious changes
         # (the IDM's mirrored root often crosses in the same interval)
@@ -601,6 +640,8 @@ class NeutralSolver:
     def _det(self, theta: np.ndarray, lam: np.ndarray, s: np.ndarray, hi: np.ndarray, C: np.ndarray) -> np.ndarray:
         """``det P(lam; sigma)`` for candidates (arrays over candidates; ``theta`` too)."""
         pv = self._at(C[hi], s)
+        if self._chain:
+            return cast(np.ndarray, np.exp(self._log_det(theta, lam, pv)))
         if self._fast:
             K = self.ring.coupling_matrix(lam, theta, self.method)
             Dr = self.method.factor(lam, self.ring.reaction_delay)
@@ -615,6 +656,152 @@ class NeutralSolver:
                                                          partials=pv[k])[0])
         return out
 
+    def _log_det(self, theta: np.ndarray, lam: np.ndarray, pv: np.ndarray) -> np.ndarray:
+        """``log det P`` through the chain of platoons: one point per row of partials ``pv``."""
+        th = np.broadcast_to(np.asarray(theta, dtype=float), lam.shape)
+        keys, first, inv = np.unique(np.column_stack((th, pv.reshape(lam.size, -1))), axis=0,
+                                     return_index=True, return_inverse=True)
+        return self.ring.log_characteristic(lam, th[first], self.method, pv[first], np.ravel(inv))
+
+    def _chain_factors(self, theta: float, lam: np.ndarray, sigma: np.ndarray, hi: np.ndarray,
+                       C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``log det P`` at points ``lam`` with ``sigma`` for headway rows ``hi``, and the phases and
+        Floquet moduli of its factors (:meth:`.ChainDeterminant.evaluate`); at ``theta = 0`` the
+        translation root is deflated (``det P / lambda``)."""
+        rows, inv = np.unique(hi, return_inverse=True)  # partials as polynomials in sigma, per headway
+        ld, ph, mod = self.ring.chain_factors(lam, theta, self.method, C[rows], np.ravel(inv), sigma)
+        if theta == 0.0:  # the deflation as one more factor, 1 / lambda
+            ph = np.concatenate((ph, -np.angle(lam)[:, None]), axis=-1)
+            ld = ld - np.log(lam)
+        return ld, ph, mod
+
+    def _chain_steps(self, ph: np.ndarray, mod: np.ndarray, ph1: np.ndarray | None = None,
+                     mod1: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Factor by factor, the change of ``arg det P`` between consecutive points along the
+        second-to-last axis (or from ``ph`` to ``ph1``), and whether a factor turned by more
+        than ``pi/4`` there."""
+        chain = self.ring.chain
+        assert chain is not None
+        if ph1 is None:
+            ph0, ph1, mod0, mod1 = ph[..., :-1, :], ph[..., 1:, :], mod[..., :-1, :], mod[..., 1:, :]
+        else:
+            ph0, mod0 = ph, mod
+        assert mod1 is not None
+        shape = ph0.shape[:-1]
+        F = chain.factor_count
+        steps, flag = chain.phase_steps(ph0[..., :F].reshape(-1, F), ph1[..., :F].reshape(-1, F),
+                                        mod0.reshape(-1, 2), mod1.reshape(-1, 2))
+        if ph0.shape[-1] > F:  # the deflation factor
+            extra = _wrap(ph1[..., F] - ph0[..., F]).ravel()
+            steps, flag = steps + extra, flag | (np.abs(extra) > np.pi / 4)
+        return steps.reshape(shape), flag.reshape(shape)
+
+    def _edge_turns(self, theta: float, hi: np.ndarray, w0: np.ndarray, s0: np.ndarray, w1: np.ndarray,
+                    s1: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Change of ``arg det P(i omega; sigma)`` along straight edges ``(w0, s0) -> (w1, s1)`` of
+        the ``(omega, sigma)`` plane, factor by factor, subdivided until no factor turns by more
+        than ``pi / 4`` in a step; returns the changes and whether each edge resolved."""
+        total = np.zeros(hi.size)
+        ok = np.ones(hi.size, dtype=bool)
+        idx = np.arange(hi.size)
+        t = np.linspace(0.0, 1.0, 9)
+        for _ in range(8):
+            if idx.size == 0:
+                return total, ok
+            W = w0[:, None] + t * (w1 - w0)[:, None]
+            S = s0[:, None] + t * (s1 - s0)[:, None]
+            _, ph, mod = self._chain_factors(theta, 1j * W.ravel(), S.ravel(), np.repeat(hi, t.size), C)
+            steps, bad = self._chain_steps(ph.reshape(W.shape + (-1,)), mod.reshape(W.shape + (2,)))
+            np.add.at(total, idx, np.where(bad, 0.0, steps).sum(axis=-1))
+            r, c = np.nonzero(bad)
+            idx, hi = idx[r], hi[r]
+            w0, s0, w1, s1 = W[r, c], S[r, c], W[r, c + 1], S[r, c + 1]
+        ok[idx] = False
+        return total, ok
+
+    def _scan_chain(self, mi: int, theta: float, real: bool, R: float, w_lo: float, C: np.ndarray,
+                    fine: int) -> tuple[np.ndarray, ...]:
+        """Candidate crossings of mode ``theta`` as the zeros of ``g = det P(i omega; sigma)`` in the
+        ``(omega, sigma)`` plane, for chain rings (O(n) determinants, no eigenvalues).
+
+        ``g`` is a complex function of two real unknowns, so a zero inside a cell of a grid
+        shows as a winding of its phase around the cell (the degree of the map). The phase is
+        followed factor by factor (:meth:`.ChainDeterminant.phase_steps`): every edge along
+        which some factor turns by more than ``pi/4`` is subdivided until none does, so a coarse
+        grid suffices (frequencies 15 % apart and ``0.5 / tau``; ``sigma`` geometric from
+        ``1e-6 sigma_max`` and uniform). Each cell of nonzero winding starts a Newton iteration
+        at its centre. Finer grids on retries.
+        """
+        ratio = 1.15 ** (0.5 ** fine)
+        w0 = min(w_lo, 1e-3 * R) * 1e-3 ** fine
+        geo = np.geomspace(w0, R, int(np.ceil(np.log(R / w0) / np.log(ratio))) + 1)
+        count = int(np.ceil(R / min(R / 48, 0.5 / self._tau if self._tau > 0 else np.inf))) * 2 ** fine
+        pos = np.union1d(geo, np.arange(1, count + 1) * (R / count))
+        omega = pos if real else np.concatenate((-pos[::-1], pos))
+        s_max = self._s_max
+        sig = np.union1d(np.geomspace(1e-6 * s_max, s_max, 21 * 2 ** fine),
+                         np.linspace(0, s_max, 16 * 2 ** fine + 1)[1:])
+        G, S = omega.size, sig.size
+        # the factors' phases of a block of frequencies at a time (about 64 MB)
+        block = max(2, int(64e6 / (8 * S * (self.ring.chain.factor_count + 3))))  # type: ignore[union-attr]
+        out: list[tuple[np.ndarray, ...]] = []
+        for row in range(C.shape[0]):
+            e_w, f_w = np.zeros((G - 1, S)), np.zeros((G - 1, S), dtype=bool)
+            e_s, f_s = np.zeros((G, S - 1)), np.zeros((G, S - 1), dtype=bool)
+            prev: tuple[np.ndarray, np.ndarray] | None = None
+            for g0 in range(0, G, block):
+                om = omega[g0:g0 + block]
+                W, Sg = (x.ravel() for x in np.meshgrid(om, sig, indexing="ij"))
+                _, ph, mod = self._chain_factors(theta, 1j * W, Sg, np.full(W.size, row), C)
+                ph, mod = ph.reshape(om.size, S, -1), mod.reshape(om.size, S, 2)
+                e_s[g0:g0 + om.size], f_s[g0:g0 + om.size] = self._chain_steps(ph, mod)
+                if prev is not None:  # the frequency step between blocks
+                    ph, mod = np.concatenate((prev[0], ph)), np.concatenate((prev[1], mod))
+                ew, fw = self._chain_steps(ph.transpose(1, 0, 2), mod.transpose(1, 0, 2))
+                start = g0 - (prev is not None)
+                e_w[start:start + ew.shape[1]], f_w[start:start + ew.shape[1]] = ew.T, fw.T
+                prev = (ph[-1:], mod[-1:])
+            for e, f, di, dk in ((e_w, f_w, 1, 0), (e_s, f_s, 0, 1)):
+                i, k = np.nonzero(f)
+                if i.size:
+                    e[i, k], _ = self._edge_turns(theta, np.full(i.size, row), omega[i], sig[k],
+                                                  omega[i + di], sig[k + dk], C)
+            wind = np.rint((e_w[:, :-1] + e_s[1:, :] - e_w[:, 1:] - e_s[:-1, :]) / (2 * np.pi))
+            wind[omega[:-1] * omega[1:] <= 0, :] = 0  # the trivial root lambda = 0 at a = 0
+            i, k = np.nonzero(wind)
+            cells = np.stack((omega[i], omega[i + 1], sig[k], sig[k + 1]), axis=-1)
+            om0, s0 = self._isolate(theta, row, cells, C)
+            out.append((np.full(om0.size, row), om0, s0, np.full(om0.size, (omega[i + 1] - omega[i]).max(initial=0))))
+        r, om0, s0, step_w = (np.concatenate(x) for x in zip(*out))
+        return (r.astype(int), np.full(r.size, mi), om0, s0, step_w, np.full(r.size, np.nan, dtype=complex))
+
+    def _isolate(self, theta: float, row: int, cells: np.ndarray, C: np.ndarray,
+                 levels: int = 10) -> tuple[np.ndarray, np.ndarray]:
+        """Shrink cells ``(w0, w1, s0, s1)`` of nonzero winding by bisection in both directions,
+        keeping every quarter whose own winding is nonzero (several zeros separate), until a
+        Newton iteration started at a centre stays on that cell's zero; returns the centres."""
+        for _ in range(levels):
+            if cells.shape[0] == 0:
+                break
+            w0, w1, s0, s1 = cells.T
+            wm, sm = 0.5 * (w0 + w1), 0.5 * (s0 + s1)
+            # the 12 half-edges of the four quarters: bottom, top, left, right, and the cross
+            x = [(w0, s0, wm, s0), (wm, s0, w1, s0), (w0, s1, wm, s1), (wm, s1, w1, s1),
+                 (w0, s0, w0, sm), (w0, sm, w0, s1), (w1, s0, w1, sm), (w1, sm, w1, s1),
+                 (wm, s0, wm, sm), (wm, sm, wm, s1), (w0, sm, wm, sm), (wm, sm, w1, sm)]
+            a0, b0, a1, b1 = (np.concatenate(z) for z in zip(*x))
+            e, _ = self._edge_turns(theta, np.full(a0.size, row), a0, b0, a1, b1, C)
+            e = e.reshape(12, -1)
+            quarters = [  # counter-clockwise: bottom + right - top - left
+                (e[0] + e[8] - e[10] - e[4], (w0, wm, s0, sm)),
+                (e[1] + e[6] - e[11] - e[8], (wm, w1, s0, sm)),
+                (e[10] + e[9] - e[2] - e[5], (w0, wm, sm, s1)),
+                (e[11] + e[7] - e[3] - e[9], (wm, w1, sm, s1)),
+            ]
+            cells = np.concatenate([np.stack(box, axis=-1)[np.rint(wind / (2 * np.pi)) != 0]
+                                    for wind, box in quarters])
+        return 0.5 * (cells[:, 0] + cells[:, 1]), 0.5 * (cells[:, 2] + cells[:, 3])
+
     def _newton_terms(self, theta: np.ndarray, om: np.ndarray, aa: np.ndarray, hi: np.ndarray,
                       C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``g = det P(i omega; sigma)`` and its partial derivatives (central differences)."""
@@ -622,7 +809,11 @@ class NeutralSolver:
         da = 1e-7 * (1 + np.abs(aa))
         w5 = np.concatenate((om, om + dw, om - dw, om, om))
         a5 = np.concatenate((aa, aa, aa, aa + da, aa - da))
-        g = self._det(np.tile(theta, 5), 1j * w5, a5, np.tile(hi, 5), C).reshape(5, -1)
+        if self._chain:  # one common scale per candidate: the five values stay comparable
+            ld = self._log_det(np.tile(theta, 5), 1j * w5, self._at(C[np.tile(hi, 5)], a5)).reshape(5, -1)
+            g = np.exp(ld - ld[0].real)
+        else:
+            g = self._det(np.tile(theta, 5), 1j * w5, a5, np.tile(hi, 5), C).reshape(5, -1)
         return g[0], (g[1] - g[2]) / (2 * dw), (g[3] - g[4]) / (2 * da)
 
     def _newton_step(self, theta: np.ndarray, om: np.ndarray, aa: np.ndarray, hi: np.ndarray,
@@ -754,7 +945,7 @@ class NeutralSolver:
         along the arc, from turning by a full ``2 pi`` unseen in the generic case.
         """
         n = self.ring.n
-        factorwise = self._fast
+        factorwise = self._fast or self._chain
         m = max(48, 4 * n) if factorwise else max(96, 8 * n)
         w0 = min(w_lo, 1e-7 * R)
         ratio = 1.25 if factorwise else 1 + min(0.1, 0.5 / n)
@@ -788,6 +979,8 @@ class NeutralSolver:
         path) are subdivided, recursively, until every step is resolved. At ``theta = 0`` the
         translation root is deflated: the phase is that of ``det P / lambda``.
         """
+        if self._chain:
+            return self._phase_change_chain(theta, path, pv)
         if not self._fast:
             phase = self._phase(theta, path, pv)
             steps = _wrap(np.diff(phase, axis=-1))
@@ -821,6 +1014,39 @@ class NeutralSolver:
             hi, z0, z1 = hi[r], pts[r, c], pts[r, c + 1]
             if self._fast:
                 k0 = ksub[r, c]
+        total[np.unique(hi)] = np.nan  # unresolved rows
+        return total, start
+
+    def _phase_change_chain(self, theta: float, path: np.ndarray, pv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_phase_change` for chain rings: the phase followed factor by factor."""
+        H = pv.shape[0]
+        rows = np.repeat(np.arange(H), path.size)
+        ld, ph, mod = self.ring.chain_factors(np.tile(path, H), theta, self.method, pv, rows)
+        if theta == 0.0:
+            ph = np.concatenate((ph, -np.angle(np.tile(path, H))[:, None]), axis=-1)
+            ld = ld - np.log(np.tile(path, H))
+        ph, mod = ph.reshape(H, path.size, -1), mod.reshape(H, path.size, 2)
+        start = ld.reshape(H, path.size)[:, 0].imag
+        steps, flag = self._chain_steps(ph, mod)
+        total = np.where(flag, 0.0, steps).sum(axis=-1)
+        hi, k = np.nonzero(flag)
+        p0, p1, m0, m1 = ph[hi, k], ph[hi, k + 1], mod[hi, k], mod[hi, k + 1]
+        z0, z1 = path[k], path[k + 1]
+        t = np.linspace(0.0, 1.0, 17)
+        for _ in range(8):
+            if hi.size == 0:
+                return total, start
+            pts = z0[:, None] + t[None, :] * (z1 - z0)[:, None]
+            _, q, mq = self.ring.chain_factors(pts.ravel(), theta, self.method, pv, np.repeat(hi, t.size))
+            if theta == 0.0:
+                q = np.concatenate((q, -np.angle(pts.ravel())[:, None]), axis=-1)
+            q, mq = q.reshape(pts.shape + (-1,)), mq.reshape(pts.shape + (2,))
+            q[:, 0], q[:, -1], mq[:, 0], mq[:, -1] = p0, p1, m0, m1  # the ends, as evaluated before
+            sub, bad = self._chain_steps(q, mq)
+            np.add.at(total, hi, np.where(bad, 0.0, sub).sum(axis=-1))
+            r, c = np.nonzero(bad)
+            hi, z0, z1 = hi[r], pts[r, c], pts[r, c + 1]
+            p0, p1, m0, m1 = q[r, c], q[r, c + 1], mq[r, c], mq[r, c + 1]
         total[np.unique(hi)] = np.nan  # unresolved rows
         return total, start
 
@@ -865,6 +1091,11 @@ class NeutralSolver:
 
         At ``theta = 0`` the translation root is deflated: the phase is that of ``det P / lambda``.
         """
+        if self._chain:
+            rows = np.repeat(np.arange(pv.shape[0]), path.size)
+            ld = self.ring.log_characteristic(np.tile(path, pv.shape[0]), theta, self.method, pv, rows)
+            phase = ld.imag.reshape(pv.shape[0], path.size)
+            return phase if theta != 0.0 else phase - np.angle(path)[None, :]
         phase = np.empty((pv.shape[0], path.size))
         for i in range(pv.shape[0]):
             P = self.ring.mode_matrix(path, theta, 0.0, 0.0, self.method, partials=pv[i])
@@ -873,6 +1104,10 @@ class NeutralSolver:
 
     def _phase_points(self, theta: float, lam: np.ndarray, hi: np.ndarray, pv: np.ndarray) -> np.ndarray:
         """``arg det P`` (deflated at ``theta = 0``) at points ``lam`` for rows ``hi`` (generic path)."""
+        if self._chain:
+            rows, inv = np.unique(hi, return_inverse=True)
+            phase = self.ring.log_characteristic(lam, theta, self.method, pv[rows], inv).imag
+            return phase if theta != 0.0 else phase - np.angle(lam)
         phase = np.array([np.angle(np.linalg.det(self.ring.mode_matrix(
             lam[k:k + 1], theta, 0.0, 0.0, self.method, partials=pv[i])[0]))
             for k, i in enumerate(hi)])

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from typing import Any
 
 __all__ = ["CONNECTIONS", "DELAY_TARGETS", "FORMATS", "FIGURE_FORMATS", "Option", "OPTIONS", "add_option", "add_ovf",
-           "add_format", "add_quiet", "add_deprecated_alias", "parse_ovf", "default"]
+           "add_format", "add_quiet", "add_deprecated_alias", "add_vehicle_options", "parse_ovf", "default"]
 
 #: Inter-platoon connections (``ovm``: every vehicle an HDV).
 CONNECTIONS = ("ovm", "none", "front", "twoway")
@@ -162,6 +162,17 @@ OPTIONS: dict[str, Option] = _options(
     Option("ovf", "cosine optimal velocity function of the OVM/FVDM: h_s, h_f (m), v_f (m/s), as "
            "'7 37 20' or '7,37,20'", default=(7.0, 37.0, 20.0)),
     # the stability computation
+    Option("hdv_param", "a parameter of the HDVs' law (or their sensitivity a), overriding --base-param: "
+                        "NAME=VALUE, the value a number or a distribution drawn per vehicle, U(lo,hi), "
+                        "N(mean,sd) or LN(mu,sigma) (repeatable)"),
+    Option("cav_param", "as --hdv-param, for the CAVs (platoon members and single connected CAVs)"),
+    Option("hdv_base", "base law of the HDVs: ovm, fvdm, idm or a model file (default: --base)"),
+    Option("cav_base", "base law of the CAVs: ovm, fvdm, idm or a model file (default: --base)"),
+    Option("ring", "the ring vehicle by vehicle: a TOML or CSV ring file (classes, platoons, "
+                   "per-vehicle parameters); replaces --N/--arrangement"),
+    Option("scan", "what the sensitivity axis scans: every vehicle's a in proportion (a), the CAVs' a "
+                   "with the HDVs held (cav.a), or the HDVs' (hdv.a)", default="a",
+           choices=("a", "cav.a", "hdv.a")),
     Option("h", "equilibrium headway", "m", 22.0, minimum=0.0, exclusive=True),
     Option("a", "sensitivity a", "1/s", 0.6, minimum=0.0, exclusive=True, long_name="sensitivity"),
     Option("a_max", "upper end of the sensitivity range", "1/s", 5.0, minimum=0.0, maximum=1e6,
@@ -280,6 +291,16 @@ def add_ovf(group: Any, **kw: Any) -> argparse.Action:
     """``--ovf HS HF VF`` (or ``HS,HF,VF``), stored as a tuple of three floats or ``None``."""
     return add_option(group, "ovf", default=None, shown_default=kw.pop("shown_default", "7 37 20"),
                       nargs="+", metavar="OVF", action=_OvfAction, **kw)
+
+
+def add_vehicle_options(group: Any) -> None:
+    """The heterogeneous-ring options: ``--hdv-param``, ``--cav-param``, ``--hdv-base``,
+    ``--cav-base`` and ``--ring`` (read by :func:`stability.vehicles.vehicle_ring`)."""
+    add_option(group, "hdv_param", action="append", default=[], metavar="NAME=VALUE")
+    add_option(group, "cav_param", action="append", default=[], metavar="NAME=VALUE")
+    add_option(group, "hdv_base", metavar="LAW")
+    add_option(group, "cav_base", metavar="LAW")
+    add_option(group, "ring", metavar="FILE")
 
 
 class _FormatAction(argparse.Action):

@@ -1,0 +1,408 @@
+"""The characteristic function of a platoon ring in O(M) operations: a cyclic chain of platoons.
+
+Every law of :mod:`stability.platoon` couples a vehicle to few others: a platoon follower to
+its own leader only; a leader (or an HDV) to the vehicle directly ahead (the tail of the platoon
+ahead), to the leader ahead (front connection) and to the leader behind (two-way connection).
+So the mode matrix ``P(lambda)`` of a cell of ``n`` vehicles in ``U`` platoons has a structure
+that a dense determinant ignores:
+
+1. **Followers.** Their rows hold the diagonal and the own leader's column only, so they are
+   eliminated exactly (a Schur complement with a diagonal block): each contributes its
+   diagonal entry to the determinant, and the follower at the tail of a platoon passes the
+   coupling of the leader behind it on to its own leader.
+2. **Leaders.** What remains is a cyclic tridiagonal ``U x U`` matrix ``R`` (diagonal ``d_p``,
+   ``u_p`` to the platoon ahead, ``w_p`` to the platoon behind), whose determinant is a
+   product of ``2 x 2`` transfer matrices::
+
+       det R = tr(T_{U-1} ... T_0) + (-1)^(U+1) (prod u_p + prod w_p),
+       T_p = [[d_p, -w_p u_{p-1}], [1, 0]].
+
+   Without a backward coupling (``w = 0``) this is the product formula
+   ``prod d_p - (-prod u_p)`` of the no-connection ring (``docs/findings.md``).
+
+The products are kept as a mantissa and a logarithmic scale, so rings of thousands of
+vehicles neither overflow nor underflow; :meth:`ChainDeterminant.log_det` returns
+``log det P`` (any branch of the imaginary part). Rings with fewer than three platoons per
+cell have no such chain: :meth:`ChainDeterminant.build` returns ``None`` and the dense
+determinant serves.
+
+Examples
+--------
+>>> import numpy as np
+>>> from stability import PlatoonModel, LinearRing
+>>> from stability.arrangement import parse_arrangement
+>>> ring = LinearRing(PlatoonModel("twoway", delay=0.5), parse_arrangement("3,1,2,1,4"))
+>>> chain = ChainDeterminant.build(ring.laws)
+>>> lam = np.array([0.3 + 1.1j])
+>>> pv = ring.partial_values(22.0, 0.8)
+>>> dense = np.linalg.det(ring.mode_matrix(lam, 0.4, 22.0, 0.8))
+>>> fast = np.exp(ring.log_characteristic(lam, 0.4, "exact", pv))
+>>> bool(np.allclose(fast, dense, rtol=1e-12))
+True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numba import njit, prange
+
+if TYPE_CHECKING:
+    from .platoon import VehicleLaw
+
+__all__ = ["ChainDeterminant"]
+
+
+@dataclass(frozen=True, eq=False)
+class ChainDeterminant:
+    """Where each entry of a cell's mode matrix sits in the chain of platoons.
+
+    Build it with :meth:`build` from the laws of one cell; :meth:`slots` maps couplings
+    ``(row, col)`` to the chain's entries, and :meth:`log_det` evaluates the determinant.
+
+    Attributes
+    ----------
+    n : int
+        Vehicles in the cell.
+    leader : ndarray of int, shape (U,)
+        Cell index of each platoon's leader, rear platoon first (an HDV is its own leader).
+    tail : ndarray of int, shape (U,)
+        Cell index of the vehicle directly ahead of each leader (the tail of the platoon
+        ahead), or ``-1`` when that is the leader ahead itself (a platoon of one).
+    follower : ndarray of bool, shape (n,)
+        Platoon followers.
+    """
+
+    n: int
+    leader: np.ndarray
+    tail: np.ndarray
+    follower: np.ndarray
+
+    @classmethod
+    def build(cls, laws: tuple[VehicleLaw, ...]) -> ChainDeterminant | None:
+        """The chain of a cell with these laws (rear to front), or ``None`` when the cell holds
+        fewer than three platoons (the leaders ahead and behind coincide: no chain)."""
+        n = len(laws)
+        follower = np.array([law.role == "follower" for law in laws])
+        leaders = np.flatnonzero(~follower)
+        U = leaders.size
+        if U < 3:
+            return None
+        for q in np.flatnonzero(follower):  # a follower reads its own leader, nothing else
+            (term,) = laws[q].terms
+            if q + term.offset not in leaders or q + term.offset != leaders[np.searchsorted(leaders, q)]:
+                return None
+        ahead_start = (np.roll(leaders, 1) + 1) % n  # first vehicle of each platoon, rear first
+        tail = np.roll(ahead_start, -1)
+        tail = np.where(follower[tail], tail, -1)
+        return cls(n, leaders.astype(np.int64), tail.astype(np.int64), follower)
+
+    def slots(self, row: np.ndarray, col: np.ndarray) -> np.ndarray:
+        """The chain entry each coupling ``(row, col)`` of the mode matrix adds to.
+
+        Slots ``[0, n)`` are the diagonal, ``[n, 2n)`` a follower's own leader,
+        ``[2n + p]`` leader ``p`` to the tail ahead, ``[2n + U + p]`` to the leader ahead, and
+        ``[2n + 2U + p]`` to the leader behind.
+
+        Raises
+        ------
+        ValueError
+            For a coupling the chain has no place for (a structure this module does not know).
+        """
+        n, U = self.n, self.leader.size
+        unit = np.full(n, -1)
+        unit[self.leader] = np.arange(U)
+        out = np.empty(row.size, dtype=np.int64)
+        for e, (i, j) in enumerate(zip(row.tolist(), col.tolist())):
+            p = unit[i]
+            if i == j:
+                out[e] = i
+            elif self.follower[i]:
+                out[e] = n + i
+            elif j == self.tail[p]:
+                out[e] = 2 * n + p
+            elif j == self.leader[(p + 1) % U]:
+                out[e] = 2 * n + U + p
+            elif j == self.leader[(p - 1) % U]:
+                out[e] = 2 * n + 2 * U + p
+            else:
+                raise ValueError(f"internal: coupling ({i}, {j}) does not fit the platoon chain")
+        return out
+
+    @property
+    def factor_count(self) -> int:
+        """Number of phases :meth:`evaluate` returns per point."""
+        return self.n + 3 * self.leader.size + 4
+
+    @property
+    def free(self) -> np.ndarray:
+        """Followers that no leader reads (their diagonal entry is a factor of ``det P``)."""
+        out = self.follower.copy()
+        out[self.tail[self.tail >= 0]] = False
+        return out
+
+    def evaluate(self, lam: np.ndarray, row_of: np.ndarray, coefficient: np.ndarray, slot: np.ndarray,
+                 lag: np.ndarray, order: np.ndarray, delay: np.ndarray, reaction: np.ndarray,
+                 sigma: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``log det P`` at points ``lam``, with the phases of its factors.
+
+        ``det P = (-1)^(U+1) prod_f s_f prod_p u_p (mu_1 - 1)(mu_2 - 1)``: the free followers'
+        diagonal entries ``s_f``, the couplings ``u_p`` of each platoon to the one ahead, and the
+        Floquet multipliers ``mu_1`` (the larger) and ``mu_2`` of the chain's transfer matrices
+        ``[[-d_p/u_p, -w_p/u_p], [1, 0]]``. The ratios of the periodic solution of ``mu_1``
+        are ``rho_{p+1} = -(d_p / u_p) kappa_p`` with ``kappa_p = 1 + w_p / (d_p rho_p)``, so
+        ``mu_1 = prod_p (-d_p / u_p) kappa_p`` and ``mu_2 = prod_p (w_p / u_p) / mu_1``, where
+        ``d_p`` is the leader's diagonal entry times that of the tail ahead. Each of these
+        factors is a low-degree function of ``lambda`` and the partials (``kappa_p`` stays near 1
+        while the backward couplings are weak), so :meth:`phase_steps` can follow
+        ``arg det P`` factor by factor, however many times the whole product winds.
+
+        Parameters
+        ----------
+        lam : ndarray of complex, shape (N,)
+        row_of : ndarray of int, shape (N,)
+            Which row of ``coefficient`` each point uses.
+        coefficient : ndarray of complex, shape (rows, couplings) or (rows, D, couplings)
+            Each coupling's coefficient, times ``exp(i theta shift)``; or its coefficients as a
+            polynomial of degree ``D - 1`` in ``sigma`` (lowest power first).
+        slot, lag, order : ndarray of int, shape (couplings,)
+            :meth:`slots`; index into ``delay``'s columns; 0 for a position, 1 for a speed.
+        delay : ndarray of complex, shape (N, lags)
+            The delay factors of the distinct communication lags at every point.
+        reaction : ndarray of complex, shape (N,)
+            The reaction-time factor at every point.
+        sigma : ndarray, shape (N,), optional
+            Where a polynomial ``coefficient`` is evaluated, per point.
+
+        Returns
+        -------
+        log_det : ndarray of complex, shape (N,)
+            ``log det P`` (real part ``-inf`` at a zero).
+        phases : ndarray, shape (N, factor_count)
+            ``arg s_i`` of every vehicle's diagonal entry, ``arg u_p``, ``arg w_p``,
+            ``arg kappa_p``, then ``arg(mu_1 - 1)``, ``arg(1 - 1/mu_1)``, ``arg(mu_2 - 1)``,
+            ``arg(1 - 1/mu_2)``.
+        moduli : ndarray, shape (N, 2)
+            ``|mu_1|`` and ``|mu_2|`` (``inf`` where they do not fit a double).
+        """
+        coef = np.asarray(coefficient, dtype=np.complex128)
+        if coef.ndim == 2:
+            coef = coef[:, None, :]
+        sig = np.zeros(len(lam)) if sigma is None else np.asarray(sigma, dtype=float)
+        return _evaluate(np.ascontiguousarray(lam, dtype=np.complex128), np.ascontiguousarray(row_of, dtype=np.int64),
+                         np.ascontiguousarray(coef), np.ascontiguousarray(sig), slot, lag, order,
+                         np.ascontiguousarray(delay, dtype=np.complex128),
+                         np.ascontiguousarray(reaction, dtype=np.complex128),
+                         self.n, self.leader, self.tail, self.free)
+
+    def phase_steps(self, ph0: np.ndarray, ph1: np.ndarray, mod0: np.ndarray,
+                    mod1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Change of ``arg det P`` from points with factor phases ``ph0`` to ``ph1``, factor by
+        factor, and whether some factor turned by more than ``pi/4`` (the step is then not
+        trusted: subdivide). Arrays of shape ``(K, factor_count)`` and ``(K, 2)``.
+
+        ``arg(mu - 1)`` is followed directly while ``|mu| < 1`` at both ends (it stays within
+        ``pi/2`` of ``pi``), else as ``arg mu + arg(1 - 1/mu)`` with ``arg mu`` as a sum.
+        """
+        n, U = self.n, self.leader.size
+        d = ph1 - ph0
+        d = d - 2 * np.pi * np.rint(d / (2 * np.pi))
+        big = np.abs(d) > np.pi / 4
+        ds, du, dw, dk = d[:, :n], d[:, n:n + U], d[:, n + U:n + 2 * U], d[:, n + 2 * U:n + 3 * U]
+        c = n + 3 * U
+        tails = self.tail[self.tail >= 0]
+        steps = ds[:, self.free].sum(axis=-1) + du.sum(axis=-1)
+        flag = big[:, :n][:, self.free].any(axis=-1) | big[:, n:n + U].any(axis=-1)
+        # arg mu_1 = sum_p [arg s_L + arg s_tail - arg u_p + arg kappa_p] (+ a constant)
+        mu1 = ds[:, self.leader].sum(axis=-1) + ds[:, tails].sum(axis=-1) - du.sum(axis=-1) + dk.sum(axis=-1)
+        mu1_big = (big[:, self.leader].any(axis=-1) | big[:, tails].any(axis=-1) | big[:, n:n + U].any(axis=-1)
+                   | big[:, n + 2 * U:c].any(axis=-1))
+        # |mu| >= 1 at both ends: 1 - 1/mu stays in Re > 0; |mu| < 1 at both: mu - 1 in Re < 0;
+        # across |mu| = 1, 1 - 1/mu is trusted only while mu itself turns by less than pi/4
+        with np.errstate(invalid="ignore"):
+            hi0, hi1 = ~(mod0 < 1.0), ~(mod1 < 1.0)
+        large, mixed = hi0 | hi1, hi0 != hi1
+        steps += np.where(large[:, 0], mu1 + d[:, c + 1], d[:, c])
+        flag |= np.where(large[:, 0], mu1_big | big[:, c + 1], big[:, c])
+        flag |= mixed[:, 0] & (np.abs(mu1) > np.pi / 4)
+        arg_mu2 = dw.sum(axis=-1) - du.sum(axis=-1) - mu1
+        steps += np.where(large[:, 1], arg_mu2 + d[:, c + 3], d[:, c + 2])
+        flag |= np.where(large[:, 1], mu1_big | big[:, n + U:n + 2 * U].any(axis=-1) | big[:, c + 3], big[:, c + 2])
+        flag |= mixed[:, 1] & (np.abs(arg_mu2) > np.pi / 4)
+        flag |= ~np.isfinite(steps)
+        return np.where(np.isfinite(steps), steps, 0.0), flag
+
+    def log_det(self, lam: np.ndarray, row_of: np.ndarray, coefficient: np.ndarray, slot: np.ndarray,
+                lag: np.ndarray, order: np.ndarray, delay: np.ndarray, reaction: np.ndarray) -> np.ndarray:
+        """``log det P`` at points ``lam`` (any branch of the phase); :meth:`evaluate`'s first result."""
+        return self.evaluate(lam, row_of, coefficient, slot, lag, order, delay, reaction)[0]
+
+
+@njit(cache=True)
+def _log_scaled(z):  # pragma: no cover - compiled
+    """``log z`` of a complex number (``-inf`` at 0)."""
+    if z == 0:
+        return complex(-np.inf, 0.0)
+    return complex(math.log(abs(z)), math.atan2(z.imag, z.real))
+
+
+def _evaluate_points(lam, row_of, coef, sigma, slot, lag, order, delay, reaction, n, leader, tail,  # pragma: no cover
+                     free):
+    """``log det P``, the factors' phases and the Floquet moduli at every point (compiled twice)."""
+    N = lam.shape[0]
+    U = leader.shape[0]
+    F = n + 3 * U + 4
+    D = coef.shape[1]
+    logdet = np.empty(N, dtype=np.complex128)
+    phases = np.empty((N, F))
+    moduli = np.empty((N, 2))
+    chunk = 64
+    for c in prange((N + chunk - 1) // chunk):
+        s = np.empty(2 * n + 3 * U, dtype=np.complex128)  # scratch, once per chunk
+        d = np.empty(U, dtype=np.complex128)
+        u = np.empty(U, dtype=np.complex128)
+        w = np.empty(U, dtype=np.complex128)
+        cf = np.empty(coef.shape[2], dtype=np.complex128)
+        for k in range(c * chunk, min(N, (c + 1) * chunk)):
+            r = row_of[k]
+            cf[:] = coef[r, D - 1]
+            for m in range(D - 2, -1, -1):  # Horner in sigma
+                for e in range(cf.shape[0]):
+                    cf[e] = cf[e] * sigma[k] + coef[r, m, e]
+            logdet[k] = _point(lam[k], cf, slot, lag, order, delay[k], reaction[k], n, leader,
+                               tail, free, s, d, u, w, phases[k], moduli[k])
+    return logdet, phases, moduli
+
+
+#: Thread start-up costs milliseconds on a loaded machine: short batches run on one thread.
+_evaluate_parallel = njit(parallel=True, cache=True)(_evaluate_points)
+_evaluate_serial = njit(cache=True)(_evaluate_points)
+
+
+def _evaluate(*args: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return (_evaluate_parallel if len(args[0]) > 2048 else _evaluate_serial)(*args)
+
+
+@njit(cache=True)
+def _point(L, coef, slot, lag, order, delay, reaction, n, leader, tail, free, s, d, u, w, ph, mod):  # pragma: no cover
+    """``log det P`` at one point; the factors' phases into ``ph``, ``|mu_1|, |mu_2|`` into ``mod``."""
+    U = leader.shape[0]
+    s[:] = 0.0
+    for e in range(coef.shape[0]):
+        val = coef[e] * delay[lag[e]]
+        if order[e] == 1:
+            val *= L
+        s[slot[e]] -= val
+    for i in range(2 * n + 3 * U):  # P = lambda^2 I - E_r (couplings)
+        s[i] *= reaction
+    for i in range(n):
+        s[i] += L * L
+    total = complex(0.0, math.pi) if U % 2 == 0 else complex(0.0, 0.0)  # (-1)^(U+1)
+    for i in range(n):
+        lg = _log_scaled(s[i])
+        ph[i] = lg.imag
+        if free[i]:
+            total += lg
+    j = n
+    # the reduced cyclic tridiagonal matrix, row p multiplied by the tail's diagonal
+    for p in range(U):
+        Lp = leader[p]
+        t = tail[p]
+        if t >= 0:
+            At = s[t]
+            d[p] = s[Lp] * At
+            u[p] = s[2 * n + U + p] * At - s[2 * n + p] * s[n + t]
+            w[p] = s[2 * n + 2 * U + p] * At
+        else:
+            d[p] = s[Lp]
+            u[p] = s[2 * n + U + p] + s[2 * n + p]
+            w[p] = s[2 * n + 2 * U + p]
+    for p in range(U):
+        if u[p] == 0:  # no transfer matrix at this point (measure zero): a step across it is not trusted
+            ph[:] = np.nan
+            mod[:] = np.nan
+            return complex(np.nan, np.nan)
+    log_wu = complex(0.0, 0.0)  # log prod (w_p / u_p) = log det of the monodromy matrix
+    has_w = True
+    for p in range(U):
+        lu = _log_scaled(u[p])
+        ph[j + p] = lu.imag
+        total += lu
+        if w[p] == 0:
+            has_w = False
+            ph[j + U + p] = 0.0
+        else:
+            lw = _log_scaled(w[p])
+            ph[j + U + p] = lw.imag
+            log_wu += lw - lu
+    # monodromy M = A_{U-1} ... A_0, A_p = [[-d_p/u_p, -w_p/u_p], [1, 0]], renormalised (only
+    # its eigenvector is needed)
+    m00, m01, m10, m11 = 1.0 + 0j, 0.0 + 0j, 0.0 + 0j, 1.0 + 0j
+    for p in range(U):
+        a0 = -d[p] / u[p]
+        a1 = -w[p] / u[p]
+        n00 = a0 * m00 + a1 * m10
+        n01 = a0 * m01 + a1 * m11
+        m10, m11 = m00, m01
+        m00, m01 = n00, n01
+        big = max(abs(m00), abs(m01), abs(m10), abs(m11))
+        if big > 0.0 and math.isfinite(big):
+            m00 /= big
+            m01 /= big
+            m10 /= big
+            m11 /= big
+    # the eigenvector of the larger eigenvalue, as the ratio rho_0 = x_0 / x_{-1}, from the
+    # better-conditioned row of M - e1 I
+    tr = m00 + m11
+    disc = np.sqrt((m00 - m11) ** 2 + 4 * m01 * m10)
+    e1 = 0.5 * (tr + disc) if abs(tr + disc) >= abs(tr - disc) else 0.5 * (tr - disc)
+    if abs(m00 - e1) + abs(m01) >= abs(m10) + abs(m11 - e1):
+        rho = m01 / (e1 - m00) if e1 != m00 else complex(np.inf, 0.0)
+    else:
+        rho = (e1 - m11) / m10 if m10 != 0 else complex(np.inf, 0.0)
+    log_mu1 = complex(0.0, 0.0)
+    for p in range(U):  # the periodic solution: rho_{p+1} = -(d_p / u_p) kappa_p
+        kappa = 1.0 + 0j
+        if math.isfinite(abs(rho)) and rho != 0 and d[p] != 0:
+            kappa = 1.0 + w[p] / (d[p] * rho)
+        rho = -(d[p] / u[p]) * kappa
+        lk = _log_scaled(kappa)
+        ph[j + 2 * U + p] = lk.imag
+        log_mu1 += _log_scaled(rho)
+    c = j + 3 * U
+    # mu_1 - 1 and mu_2 - 1, without overflow: through 1 - 1/mu where |mu| > 1
+    mod[0] = math.exp(log_mu1.real) if log_mu1.real < 700 else np.inf
+    if log_mu1.real < 0:
+        mu1 = np.exp(log_mu1)
+        f1 = _log_scaled(mu1 - 1)
+        ph[c] = f1.imag
+        ph[c + 1] = _log_scaled(1 - 1 / mu1).imag if mu1 != 0 else 0.0
+    else:
+        g1 = _log_scaled(1 - np.exp(-log_mu1))
+        f1 = log_mu1 + g1
+        ph[c] = math.atan2(math.sin(f1.imag), math.cos(f1.imag))
+        ph[c + 1] = g1.imag
+    total += f1
+    if has_w:
+        log_mu2 = log_wu - log_mu1
+        mod[1] = math.exp(log_mu2.real) if log_mu2.real < 700 else np.inf
+        if log_mu2.real < 0:
+            mu2 = np.exp(log_mu2)
+            f2 = _log_scaled(mu2 - 1)
+            ph[c + 2] = f2.imag
+            ph[c + 3] = _log_scaled(1 - 1 / mu2).imag if mu2 != 0 else 0.0
+        else:
+            g2 = _log_scaled(1 - np.exp(-log_mu2))
+            f2 = log_mu2 + g2
+            ph[c + 2] = math.atan2(math.sin(f2.imag), math.cos(f2.imag))
+            ph[c + 3] = g2.imag
+    else:  # no backward coupling somewhere: mu_2 = 0, the factor is -1
+        mod[1] = 0.0
+        f2 = complex(0.0, math.pi)
+        ph[c + 2] = math.pi
+        ph[c + 3] = 0.0
+    total += f2
+    return total
