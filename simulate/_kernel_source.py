@@ -23,7 +23,9 @@ __all__ = ["LAG_SNAP", "split_lag"]
 #: A lag within this many steps of a whole number of steps is treated as exactly that number.
 LAG_SNAP = 1e-9
 
-#: Bound by the executing namespace: the base law f(h, dv, v, a), the compiled split_lag, prange.
+#: Bound by the executing namespace: the law of vehicle i, f(h, dv, v, a, i, kind, consts)
+#: (the base law for every vehicle, or one branch per law structure: simulate._laws), the
+#: compiled split_lag, prange.
 f = None
 prange = range
 
@@ -63,14 +65,16 @@ def lagged(hist, c, K, n, frac, j):
     return val
 
 
-def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
+def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, law_kind, law_c, a_max, a_brake, tau_safe, length,
             cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
             t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
             t_link, t_tau, t_tr, t_self, noise, has_noise,
             save_every, out_x, out_v, frame0, tail_start, tail_every, tail_v,
             brake_gap, stop_speed, last_brake, prev_coll, counters, extremes, acc, DX, DV):
     """Advance one run by ``nsteps`` steps from global step ``g0`` (``final``: also observe the
-    last state). Term ``k`` of vehicle ``i`` (``t_start[i] <= k < t_start[i+1]``) reads vehicle
+    last state). Vehicle ``i`` has sensitivity ``a[i]`` and its law's structure ``law_kind[i]``
+    and literals ``law_c[i]`` (ignored by the homogeneous build). Term ``k`` of vehicle ``i``
+    (``t_start[i] <= k < t_start[i+1]``) reads vehicle
     ``t_other[k]`` (``+ t_wrap[k] L``) at lag ``t_ol[k]`` and itself at lag ``t_sl[k]`` (indices
     into the lag table ``lag_n, lag_f``), over ``t_gaps[k]`` signed gaps, with weight ``t_w[k]``.
     ``counters`` = (braking episodes, collision onsets, last unsettled step, the step whose state
@@ -163,6 +167,7 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
             vl = vlead[i]
             # the car-following law on the delayed state
             vr = DV[tr_id, i]
+            ai = a[i]
             total = 0.0
             for k in range(t_start[i], t_start[i + 1]):
                 jo = t_other[k]
@@ -185,7 +190,7 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
                     xs = DX[sl, i]
                     vs = DV[sl, i]
                 gk = t_gaps[k]
-                total += t_w[k] * f((xo + t_wrap[k] * L - xs) / gk, (vo - vs) / gk, vr, a)
+                total += t_w[k] * f((xo + t_wrap[k] * L - xs) / gk, (vo - vs) / gk, vr, ai, i, law_kind, law_c)
             braking = False
             if brake_on:
                 dvp = max(vi - vl, 0.0)
@@ -226,7 +231,7 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, le
     counters[5] = n_stop
 
 
-def batch_parallel(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_safe, length,
+def batch_parallel(hx, hv, g0, nsteps, final, dt, K, L, a, law_kind, law_c, a_max, a_brake, tau_safe, length,
         cap_on, brake_on, nonneg_on, settle_tol, lag_n, lag_f, tr_id, eq_h,
         t_start, t_other, t_wrap, t_gaps, t_w, t_ol, t_sl,
         t_link, t_tau, t_tr, t_self, noise, has_noise,
@@ -234,7 +239,7 @@ def batch_parallel(hx, hv, g0, nsteps, final, dt, K, L, a, a_max, a_brake, tau_s
         brake_gap, stop_speed, last_brake, prev_coll, counters, extremes, acc, DX, DV):
     B = hx.shape[0]
     for b in prange(B):
-        run_one(hx[b], hv[b], g0, nsteps, final, dt, K, L[b], a[b], a_max[b], a_brake[b],
+        run_one(hx[b], hv[b], g0, nsteps, final, dt, K, L[b], a[b], law_kind[b], law_c[b], a_max[b], a_brake[b],
                 tau_safe[b], length[b], cap_on[b], brake_on[b], nonneg_on[b], settle_tol[b],
                 lag_n[b], lag_f[b], tr_id[b], eq_h[b],
                 t_start[b], t_other[b], t_wrap[b], t_gaps[b], t_w[b], t_ol[b], t_sl[b],

@@ -64,7 +64,15 @@ SCENARIO_SETS = (("model", "--model"), ("N", "--N"), ("arrangement", "--arrangem
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (defaults: the paper's Section 4; options from
     :data:`stability.options.OPTIONS`)."""
-    from stability.options import FIGURE_FORMATS, add_format, add_option, add_ovf, add_quiet
+    from stability.options import (
+        FIGURE_FORMATS,
+        OPTIONS,
+        add_format,
+        add_option,
+        add_ovf,
+        add_quiet,
+        add_vehicle_options,
+    )
 
     num = finite_float
     D = DEFAULTS
@@ -84,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_option(g, "base", metavar="{ovm,fvdm,idm,FILE}")
     add_option(g, "base_param", action="append", default=[], metavar="NAME=VALUE")
     add_ovf(g)
+    g = p.add_argument_group("heterogeneous vehicles", "every vehicle its own class, law and parameters "
+                             "(the definition stabmap reads); values drawn per vehicle come from --seed")
+    add_vehicle_options(g)
     g = p.add_argument_group("delays")
     add_option(g, "delay", type=num, default=None, shown_default=D["delay"], metavar="T")
     add_option(g, "delay_bwd", type=num, metavar="T")
@@ -100,7 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_option(g, "L", type=num)
     add_option(g, "T", type=num)
     add_option(g, "dt", type=num)
-    add_option(g, "seed", type=int)
+    add_option(g, "seed", type=int, help=OPTIONS["seed"].help_text().replace(
+        "seed of the initial perturbation and the delay noise",
+        "seed of the initial perturbation, the delay noise and the per-vehicle draws of "
+        "--hdv-param/--cav-param/--ring distributions"))
     g.add_argument("--perturbation", type=num, default=2.5, help="position perturbation amplitude, m [2.5]")
     g.add_argument("--speed-perturbation", type=num, default=2.5, help="speed perturbation amplitude, m/s [2.5]")
     g.add_argument("--mode", type=int, default=None, help="perturb along Fourier mode K instead of at random")
@@ -186,6 +200,7 @@ def config_from_args(args: argparse.Namespace):
                            ("delay_noise", "--delay-noise"), ("delay_target", "--delay-target")):
             if _given(args, name) and name in unused and not (name == "delay_noise" and noise is None):
                 raise ValueError(f"{flag} has no effect: {unused[name]}")
+    vehicle_ring, arrangement = _vehicle_ring(args, arrangement)
     linear = args.linear
     cap = not (linear or args.no_cap)
     braking = not (linear or args.no_braking)
@@ -202,10 +217,44 @@ def config_from_args(args: argparse.Namespace):
             emergency_braking=braking, nonnegative_speed=not (linear or args.allow_negative_speed),
             perturbation=Perturbation(args.perturbation, args.speed_perturbation, args.mode),
             delay_noise=noise, seed=args.seed, save_interval=args.save_interval,
-            settle_tol=args.settle_tol,
+            settle_tol=args.settle_tol, vehicle_ring=vehicle_ring,
         )
     except ValueError as exc:
         raise ValueError(_with_flag(str(exc))) from None
+
+
+def _vehicle_ring(args: argparse.Namespace, arrangement):
+    """The heterogeneous ring of ``--hdv-param/--cav-param/--hdv-base/--cav-base/--ring`` and the
+    arrangement the run then has, or ``(None, arrangement)``.
+
+    As in ``stabmap``: a ring whose values are drawn (or given row by row) is the whole ring,
+    every vehicle drawn on its own with ``--seed``; otherwise the cell repeats.
+    """
+    from stability.vehicles import vehicle_ring
+
+    if args.ring is not None:
+        for name, flag in (("N", "--N"), ("arrangement", "--arrangement"), ("scenario", "--scenario")):
+            if getattr(args, name, None):
+                raise ValueError(f"--ring gives the arrangement: {flag} cannot be given with it")
+    seed = 0 if args.seed is None else args.seed
+    ring = vehicle_ring(arrangement, args.base, args.base_param, args.ovf, args.hdv_param, args.cav_param,
+                        args.hdv_base, args.cav_base, args.ring, seed)
+    if ring is None:
+        return None, arrangement
+    for cls, flags in (("hdv", ("hdv_param", "hdv_base")), ("cav", ("cav_param", "cav_base"))):
+        used = [f"--{f.replace('_', '-')}" for f in flags if getattr(args, f)]
+        if used and not (ring.classes == cls).any():
+            raise ValueError(f"{used[0]} has no effect: the ring ({ring.arrangement.label}) has no "
+                             f"{cls.upper()}s")
+    M, n = args.vehicles, ring.size
+    if M % n:
+        where = f"the ring file has {n} vehicles" if args.ring else f"the cell has {n} vehicles"
+        raise ValueError(f"--vehicles {M}: {where}, which does not divide {M}")
+    if ring.rows is not None and M != n:
+        raise ValueError(f"--vehicles {M}: the ring file gives {n} vehicles one by one (use --vehicles {n})")
+    if ring.random and M != n:
+        ring = ring.repeated(M // n)  # the whole ring, every vehicle drawn on its own
+    return ring, ring.arrangement
 
 
 #: RingConfig messages about one field that do not start with ``require FIELD``, and the flag.
@@ -248,6 +297,7 @@ def _text(result) -> str:
     cfg = result.config
     lines = [
         f"model        {cfg.model.label}",
+        *([f"vehicles     {_classes_line(cfg)}"] if cfg.vehicle_definition is not None else []),
         f"arrangement  {cfg.arrangement.label} x {cfg.cells} ({cfg.vehicles} vehicles, L = {cfg.L:g} m, "
         f"h = {cfg.headway:g} m, V = {result.eq_speed:g} m/s)",
         f"run          T = {cfg.T:g} s, dt = {cfg.dt:g} s, seed {result.seed}",
@@ -266,6 +316,24 @@ def _text(result) -> str:
         lines.append(f"warning      the state became non-finite at t = {m.nonfinite_time:g} s: "
                      "the run ended there")
     return "\n".join(lines)
+
+
+def _classes_line(cfg) -> str:
+    """The classes of a heterogeneous run, in one line."""
+    info = cfg.to_dict()["vehicle_ring"]
+    parts = [f"{c.upper()} x {info['classes'][c]}: {info[c]}" for c in ("hdv", "cav") if info["classes"][c]]
+    return "; ".join(parts) + f" ({info['laws']} distinct laws, seed {info['seed']})"
+
+
+def vehicles_summary(cfg) -> dict | None:
+    """The ``"vehicles"`` object of a heterogeneous run's JSON summary (the keys of
+    ``stabmap``'s, with the class counts and ranges of ``a``), or ``None``."""
+    vd = cfg.vehicle_definition
+    if vd is None:
+        return None
+    info = cfg.to_dict()["vehicle_ring"]
+    return {"hdv": info["hdv"], "cav": info["cav"], "seed": info["seed"], "count": cfg.vehicles,
+            "classes": info["classes"], "laws": info["laws"], "a": info["a"]}
 
 
 def _kmh(speed: float) -> str:
@@ -336,7 +404,8 @@ def _run(argv: Sequence[str] | None) -> int:
     cfg = config_from_args(args)
     from stability.models import validate_law
 
-    validate_law(cfg.model.base, [cfg.headway])  # a law that cannot be linearized or has no steady state
+    if cfg.vehicle_definition is None:  # (a heterogeneous ring: its equilibrium checks every law)
+        validate_law(cfg.model.base, [cfg.headway])  # a law that cannot be linearized or has no steady state
 
     from .limits import check_workload
     from .progress import Progress
@@ -367,6 +436,9 @@ def _run(argv: Sequence[str] | None) -> int:
     _write_outputs(args, result)
     if args.format == "json":
         out = {"version": version(), **result.summary()}
+        classes = vehicles_summary(result.config)
+        if classes is not None:
+            out["vehicles"] = classes
         out["parameters"] = _finite(result.parameters())
         print(json.dumps(out, allow_nan=False))
     else:

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, replace
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
 
 from stability import Arrangement, PlatoonModel
 from stability.options import default
+from stability.vehicles import VehicleClass, VehicleRing
 
 __all__ = ["Perturbation", "DelayNoise", "RingConfig"]
 
@@ -153,6 +155,12 @@ class RingConfig:
     settle_tol : float
         Settled when the spread (max minus min over vehicles) of the headways' deviations from
         equilibrium is below this, m, and stays below it to the end.
+    vehicle_ring : stability.vehicles.VehicleRing, optional
+        A heterogeneous ring: every vehicle's class, base law and parameters (the definition
+        the stability engine reads, :class:`stability.LinearRing` with ``vehicles=``). Its
+        arrangement must be ``arrangement``: the cell, whose vehicles (as drawn) repeat in every
+        cell, or the whole ring (one cell). A class that sets no ``a`` gets ``a``. ``None``:
+        every vehicle has the model's base law and ``a``.
 
     Examples
     --------
@@ -181,6 +189,7 @@ class RingConfig:
     seed: int | None = 0
     save_interval: float | None = 1.0
     settle_tol: float = 0.1
+    vehicle_ring: VehicleRing | None = None
 
     def __post_init__(self) -> None:
         self.validate()
@@ -232,6 +241,14 @@ class RingConfig:
             raise ValueError(
                 f"perturbation mode must be in 1..{self.vehicles - 1}, got {self.perturbation.mode}"
             )
+        if self.vehicle_ring is not None:
+            vr = self.vehicle_ring
+            if not isinstance(vr, VehicleRing):
+                raise ValueError(f"vehicle_ring must be a stability.vehicles.VehicleRing, got {type(vr).__name__}")
+            if vr.arrangement != self.arrangement:
+                raise ValueError(f"the vehicle ring is for the arrangement {vr.arrangement.label} "
+                                 f"({vr.size} vehicles), not {self.arrangement.label}: give "
+                                 f"arrangement=vehicle_ring.arrangement")
         if self.max_lag > self.T:
             raise ValueError(
                 f"delay {self.max_lag:g} s (reaction + communication + noise) is longer than the run T = {self.T:g} s"
@@ -266,6 +283,45 @@ class RingConfig:
             comm += self.delay_noise.max_value
         return float(self.model.reaction_delay) + comm
 
+    @cached_property
+    def vehicle_definition(self) -> VehicleRing | None:
+        """:attr:`vehicle_ring` with ``a`` as the sensitivity of a class that sets none
+        (``None`` for a homogeneous ring)."""
+        vr = self.vehicle_ring
+        if vr is None:
+            return None
+
+        def with_a(c: VehicleClass) -> VehicleClass:
+            return c if "a" in c.values else VehicleClass(c.base, {"a": float(self.a), **c.values},
+                                                          c.base_params, c.ovf)
+
+        return VehicleRing(vr.arrangement, with_a(vr.hdv), with_a(vr.cav), vr.seed, vr.rows)
+
+    @property
+    def heterogeneous(self) -> bool:
+        """Whether the vehicles differ in law or sensitivity (:attr:`vehicle_ring`)."""
+        vd = self.vehicle_definition
+        return vd is not None and not vd.is_uniform()
+
+    def vehicle_laws(self) -> tuple[tuple[Any, ...], np.ndarray, np.ndarray]:
+        """Every vehicle's base law and sensitivity around the ring.
+
+        Returns
+        -------
+        laws : tuple of stability.CarFollowingModel
+            The distinct laws (the model's base law alone for a homogeneous ring).
+        law_of : ndarray of int, shape (vehicles,)
+            Index into ``laws`` of each vehicle (rear vehicle of the first cell first).
+        a : ndarray, shape (vehicles,)
+            Each vehicle's sensitivity, 1/s.
+        """
+        vd = self.vehicle_definition
+        M = self.vehicles
+        if vd is None:
+            return (self.model.base,), np.zeros(M, dtype=np.int64), np.full(M, float(self.a))
+        return (tuple(vd.laws), np.tile(np.asarray(vd.law_of, dtype=np.int64), self.cells),
+                np.tile(np.asarray(vd.given_a, dtype=float), self.cells))
+
     def replace(self, **changes: Any) -> RingConfig:
         """A copy with some fields changed (validated)."""
         return replace(self, **changes)
@@ -294,4 +350,16 @@ class RingConfig:
             out[k] = getattr(self, k)
         out["perturbation"] = asdict(self.perturbation)
         out["delay_noise"] = None if self.delay_noise is None else asdict(self.delay_noise)
+        vd = self.vehicle_definition
+        if vd is not None:  # only for a heterogeneous ring: older files and keys stay as they were
+            laws, law_of, a = self.vehicle_laws()
+            classes = np.tile(vd.classes, self.cells)
+            out["vehicle_ring"] = {
+                "hdv": vd.hdv.describe(), "cav": vd.cav.describe(), "seed": int(vd.seed),
+                "cell": vd.size, "rows": vd.rows is not None,
+                "classes": {c: int(np.sum(classes == c)) for c in ("hdv", "cav")},
+                "laws": len(laws),
+                "a": {c: [float(a[classes == c].min()), float(a[classes == c].max())]
+                      for c in ("hdv", "cav") if np.any(classes == c)},
+            }
         return out

@@ -28,10 +28,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from stability import Arrangement, LinearRing, PlatoonModel, parse_arrangement
+from stability import Arrangement, PlatoonModel, parse_arrangement
 from stability.command import CommandParser, run_command, version
 from stability.platoon import Connection
 from stability.roots import mode_roots, ring_modes
@@ -39,10 +40,14 @@ from stability.roots import mode_roots, ring_modes
 from .config import Perturbation, RingConfig
 from .result import SimulationResult
 from .ring import simulate_ensemble
+from .scheme import linear_ring
+
+if TYPE_CHECKING:
+    from stability.vehicles import VehicleRing
 
 __all__ = ["CrossvalCase", "GrowthComparison", "ComparisonTable", "perturbation_norm",
            "fit_growth_rate", "predicted_root", "run_length", "growth_rate_comparison",
-           "default_cases", "format_table", "main"]
+           "default_cases", "heterogeneous_cases", "ring_file_case_ring", "RING_FILE_TOML", "format_table", "main"]
 
 #: Default tolerances of the agreement: relative, and absolute near zero (1/s).
 RTOL, ATOL = 0.05, 1e-4
@@ -198,12 +203,12 @@ def predicted_root(config: RingConfig, mode: int | None) -> tuple[complex, float
         If ``mode`` is a multiple of the cell count (it excites ``theta = 0``, which carries the
         translation root).
     """
-    ring = LinearRing(config.model, config.arrangement)
+    ring, a = linear_ring(config)  # a heterogeneous ring: the vehicles' own laws and a
     m = config.cells
     if mode is not None and mode % m == 0:
         raise ValueError(f"vehicle mode {mode} is a multiple of the {m} cells: it excites theta = 0")
     thetas = ring_modes(m) if mode is None else [_bloch_theta(int(mode), m)]
-    roots = [mode_roots(ring, float(th), config.headway, config.a, count=3) for th in thetas]
+    roots = [mode_roots(ring, float(th), config.headway, a, count=3) for th in thetas]
     best = max(range(len(roots)), key=lambda i: roots[i].rightmost.real)
     root = roots[best].rightmost
     tol = 1e-9 * max(1.0, abs(root))
@@ -311,7 +316,11 @@ def default_cases(vehicles: int = 40, quick: bool = False) -> list[CrossvalCase]
         Ring size for every case whose cell divides it (others use the nearest multiple of the
         cell size); the headway is 22 m (``L = 22 vehicles``).
     quick : bool
-        The subset the tests run (one case per kind).
+        The subset the tests run (one case per kind; homogeneous rings only).
+
+    Notes
+    -----
+    The full table ends with the heterogeneous rings of :func:`heterogeneous_cases`.
     """
     rows: list[tuple[str, Connection, str, float, float, int | str | None]] = [
         # name, connection, cell, delay, a, mode ("auto" / None = random)
@@ -346,6 +355,151 @@ def default_cases(vehicles: int = 40, quick: bool = False) -> list[CrossvalCase]
         cfg = RingConfig(PlatoonModel(conn, delay=td), arr, vehicles=M, L=22.0 * M, a=a,
                          dt=0.05, seed=1)
         out.append(CrossvalCase(name, cfg, mode))
+    if not quick:
+        out += heterogeneous_cases(vehicles)
+    return out
+
+
+#: The ring file of the ring-file case (TOML: class tables and one row per vehicle, front to
+#: back): two FVDM platoons of three and HDVs whose drivers differ in ``a`` and ``v_f``.
+RING_FILE_TOML = """[hdv]
+base = "ovm"
+a = 0.6
+
+[cav]
+base = "fvdm"
+lambda_dv = 0.3
+
+[[vehicle]]
+class = "cav"
+platoon = "p1"
+a = 1.0
+[[vehicle]]
+class = "cav"
+platoon = "p1"
+a = 0.9
+lambda_dv = 0.25
+[[vehicle]]
+class = "cav"
+platoon = "p1"
+a = 1.1
+lambda_dv = 0.35
+[[vehicle]]
+class = "hdv"
+a = 0.55
+v_f = 19.0
+[[vehicle]]
+class = "hdv"
+a = 0.65
+v_f = 21.0
+[[vehicle]]
+class = "hdv"
+[[vehicle]]
+class = "hdv"
+a = 0.7
+v_f = 18.5
+[[vehicle]]
+class = "cav"
+platoon = "p2"
+a = 1.2
+[[vehicle]]
+class = "cav"
+platoon = "p2"
+a = 1.0
+lambda_dv = 0.2
+[[vehicle]]
+class = "cav"
+platoon = "p2"
+a = 0.8
+lambda_dv = 0.4
+[[vehicle]]
+class = "hdv"
+a = 0.5
+v_f = 20.5
+[[vehicle]]
+class = "hdv"
+a = 0.62
+"""
+
+
+def ring_file_case_ring(folder: str | None = None) -> VehicleRing:
+    """The ring of the ring-file case, read by :func:`stability.vehicles.load_ring` from
+    :data:`RING_FILE_TOML` written to a file (in ``folder``, default a temporary folder).
+
+    Examples
+    --------
+    >>> ring = ring_file_case_ring()
+    >>> ring.arrangement.label, ring.classes[:4].tolist()
+    ('3,1,1,1,1,3,1,1', ['hdv', 'hdv', 'cav', 'cav'])
+    """
+    import os
+    import tempfile
+
+    from stability.vehicles import load_ring
+
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        path = os.path.join(tmp, "crossval-ring.toml")
+        with open(path, "w") as fh:
+            fh.write(RING_FILE_TOML)
+        return load_ring(path, seed=0)
+
+
+def heterogeneous_cases(vehicles: int = 40, quick: bool = False) -> list[CrossvalCase]:
+    """Heterogeneous rings (:mod:`stability.vehicles`): drivers drawn at random, CAVs with
+    another law than the HDVs (FVDM, IDM), a reaction time with a communication delay, a ring
+    file. The prediction is :class:`stability.LinearRing` with ``vehicles=`` of the same
+    definition the simulator runs (:attr:`.RingConfig.vehicle_ring`).
+
+    A drawn cell repeats around the ring (every cell the same drivers: Bloch modes, a mode
+    start) unless its name says *whole ring* (one cell of every vehicle, a random start). The
+    HDV ring starts in vehicle mode 4: its Bloch angle ``2 pi / 5`` per cell is that of mode 1
+    too, but the rightmost root of that angle is on the branch of wavenumber 4 (the OVM's
+    fastest-growing wave), which a mode-1 start hardly excites.
+
+    Parameters
+    ----------
+    vehicles : int
+        Ring size of the repeated cells (the nearest multiple of the cell size); whole rings
+        and the ring file keep their own sizes.
+    quick : bool
+        The subset the tests run.
+    """
+    from stability.vehicles import Distribution, VehicleClass, VehicleRing
+
+    U = Distribution
+    ovm_hdv = VehicleClass("ovm", {"a": U("U", 0.5, 0.7), "v_f": U("U", 18.0, 22.0)})
+    fvdm_cav = VehicleClass("fvdm", {"a": 1.0, "lambda_dv": 0.3})
+    idm_cav = VehicleClass("idm", {"a": 1.0})
+    # drivers near the OVM's threshold 2 V'(22) = 2.09 (a = 0.6 grows 2.4 m within the shortest run)
+    near = VehicleClass("ovm", {"a": U("U", 1.6, 2.0), "v_f": U("U", 18.0, 22.0)})
+    rows: list[tuple[str, PlatoonModel, str, VehicleClass, VehicleClass, int, int | None, int | str | None]] = [
+        # name, model, cell, hdv, cav, seed, whole-ring size (None: repeated cell), mode
+        ("het HDVs a,v_f ~ U", PlatoonModel("ovm"), "1x8", near, fvdm_cav, 3, None, 4),
+        ("het HDVs whole ring", PlatoonModel("ovm"), "1x20", near, fvdm_cav, 5, 20, None),
+        ("FVDM CAVs none 4,1,1", PlatoonModel("none"), "4,1,1", ovm_hdv, fvdm_cav, 1, None, "auto"),
+        ("IDM CAVs front 3,1", PlatoonModel("front"), "3,1", VehicleClass("ovm", {"a": 0.6}), idm_cav,
+         0, None, "auto"),
+        ("FVDM twoway 4,1 td=0.5 tr=0.2", PlatoonModel("twoway", delay=0.5, reaction_delay=0.2), "4,1",
+         ovm_hdv, fvdm_cav, 2, None, "auto"),
+        ("FVDM twoway whole td=0.8 tr=0.3", PlatoonModel("twoway", delay=0.8, reaction_delay=0.3),
+         "3,1,1,3,1,1,1", ovm_hdv, VehicleClass("fvdm", {"a": U("U", 0.9, 1.3), "lambda_dv": 0.3}),
+         4, 11, None),
+        ("ring file front td=0.4", PlatoonModel("front", delay=0.4), "", ovm_hdv, fvdm_cav, 0, 12, None),
+    ]
+    if quick:
+        keep = {"het HDVs a,v_f ~ U", "FVDM CAVs none 4,1,1", "ring file front td=0.4"}
+        rows = [r for r in rows if r[0] in keep]
+    out = []
+    for name, model, spec, hdv, cav, seed, whole, mode in rows:
+        if name.startswith("ring file"):
+            ring = ring_file_case_ring()
+        else:
+            ring = VehicleRing(parse_arrangement(spec), hdv, cav, seed)
+        arr = ring.arrangement
+        n = arr.size
+        M = n if whole is not None else (vehicles if vehicles % n == 0 else max(n, n * round(vehicles / n)))
+        cfg = RingConfig(model, arr, vehicles=M, L=22.0 * M, dt=0.05, seed=1, vehicle_ring=ring)
+        out.append(CrossvalCase(name, cfg, mode))
     return out
 
 
@@ -372,6 +526,9 @@ def build_parser() -> CommandParser:
                               "130 interrupted.")
     ap.add_argument("--vehicles", type=int, default=40, help="ring size [40; the paper: 120]")
     ap.add_argument("--quick", action="store_true", help="the short subset the tests run")
+    ap.add_argument("--heterogeneous", action="store_true",
+                    help="only the heterogeneous rings (drawn drivers, FVDM/IDM CAVs with OVM HDVs, "
+                         "reaction time with communication delay, a ring file); with --quick their subset")
     add_format(ap)
     add_quiet(ap)
     ap.add_argument("--force", action="store_true",
@@ -387,7 +544,8 @@ def _run(argv: Sequence[str] | None) -> int:
     args = ap.parse_args(argv)
     if args.vehicles < 8:
         ap.error(f"--vehicles {args.vehicles}: expected an integer >= 8")
-    cases = default_cases(args.vehicles, args.quick)
+    cases = (heterogeneous_cases(args.vehicles, args.quick) if args.heterogeneous
+             else default_cases(args.vehicles, args.quick))
     # the longest runs the table can make (run_length; random starts up to 4000 s), at dt and
     # dt / 2, frames every 0.2 s
     check_workload([c.config.replace(T=4000.0 if c.mode is None else 1500.0, dt=d,

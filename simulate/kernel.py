@@ -27,6 +27,7 @@ from typing import Any
 
 from . import _kernel_source
 from ._kernel_source import LAG_SNAP, split_lag
+from ._laws import LawTable
 
 __all__ = ["split_lag", "make_kernel", "LAG_SNAP", "cache_dir"]
 
@@ -35,13 +36,19 @@ __all__ = ["split_lag", "make_kernel", "LAG_SNAP", "cache_dir"]
 _SOURCE = inspect.getsource(_kernel_source) + "\n\n" + inspect.getsource(_kernel_source.batch_parallel) \
     .replace("def batch_parallel(", "def batch_serial(").replace("in prange(", "in range(")
 
+#: The vehicle's law when every vehicle has the base law (the base law is bound to ``_base``).
+_HOMOGENEOUS = """def f(h, dv, v, a, i, kind, consts):
+    return _base(h, dv, v, a)
+"""
+
 _COMPILE = '''
 
 # ---- compilation (generated) ----
 import numba as _nb
 
 _opts = dict(cache={cache}, nogil=True, error_model="numpy")
-f = _nb.njit(**_opts)({law_name})
+{bind_laws}
+f = _nb.njit(**_opts)(f)
 split = _nb.njit(**_opts)(split_lag)
 lagged = _nb.njit(**_opts)(lagged)
 run_one = _nb.njit(**_opts)(run_one)
@@ -88,15 +95,29 @@ def _load_module(path: Path, name: str):
     return module
 
 
-def _compiled_cached(base) -> tuple[Callable, Callable] | None:
+def _laws_text(base, table: LawTable | None) -> str | None:
+    """The laws' source and the vehicle's law ``f`` (generated), or ``None`` if a law's source
+    does not stand alone."""
+    if table is not None:
+        return ("\n\n# ---- the laws' structures (generated) ----\n" + "\n\n".join(table.sources)
+                + "\n\n" + table.dispatcher_source())
     law = _law_source(base.scalar)
     if law is None:
+        return None
+    return ("\n\n# ---- base law (generated) ----\n" + law + f"\n_base = {base.scalar.__name__}\n\n"
+            + _HOMOGENEOUS)
+
+
+def _compiled_cached(base, table: LawTable | None = None) -> tuple[Callable, Callable] | None:
+    laws = _laws_text(base, table)
+    if laws is None:
         return None
     import numba
     import numpy
 
-    text = ("from math import *\n" + _SOURCE + "\n\n# ---- base law (generated) ----\n" + law
-            + _COMPILE.format(cache=True, law_name=base.scalar.__name__))
+    names = ["_base"] if table is None else [f"_law{k}" for k in range(len(table.sources))]
+    bind = "\n".join(f"{n} = _nb.njit(**_opts)({n})" for n in names)
+    text = ("from math import *\n" + _SOURCE + laws + _COMPILE.format(cache=True, bind_laws=bind))
     key = hashlib.sha1("\0".join([text, numba.__version__, numpy.__version__]).encode()).hexdigest()[:20]
     name = f"ringsim_kernel_{key}"
     if name in sys.modules:
@@ -117,15 +138,19 @@ def _compiled_cached(base) -> tuple[Callable, Callable] | None:
     return mod.batch_parallel, mod.batch_serial
 
 
-def _in_memory(scalar: Callable, jit: bool) -> tuple[Callable, Callable]:
+def _in_memory(base, jit: bool, table: LawTable | None = None) -> tuple[Callable, Callable]:
     ns: dict = {"__name__": "ringsim_kernel_inline"}
     exec(compile(_SOURCE, _kernel_source.__file__, "exec"), ns)
-    ns["f"] = scalar
+    laws = {"_base": base.scalar} if table is None else {f"_law{k}": fn for k, fn in enumerate(table.functions)}
+    ns.update(laws)
+    exec(_HOMOGENEOUS if table is None else table.dispatcher_source(), ns)
     if jit:
         import numba
 
         opts: dict[str, Any] = dict(cache=False, nogil=True, error_model="numpy")
-        ns["f"] = numba.njit(**opts)(scalar)
+        for name, fn in laws.items():
+            ns[name] = numba.njit(**opts)(fn)
+        ns["f"] = numba.njit(**opts)(ns["f"])
         for fn in ("lagged", "run_one", "batch_serial"):
             ns[fn] = numba.njit(**opts)(ns[fn])
         ns["split"] = numba.njit(**opts)(ns["split_lag"])
@@ -146,18 +171,22 @@ def sp_key(base) -> str:
     return hit[1]
 
 
-def make_kernel(base, jit: bool = True) -> tuple[Callable, Callable]:
-    """The batch kernels ``(parallel, serial)`` for a base law.
+def make_kernel(base, jit: bool = True, table: LawTable | None = None) -> tuple[Callable, Callable]:
+    """The batch kernels ``(parallel, serial)`` for a base law, or for per-vehicle laws.
 
     Parameters
     ----------
     base : stability.CarFollowingModel
-        Its :attr:`~stability.CarFollowingModel.scalar` function is the law evaluated.
+        Its :attr:`~stability.CarFollowingModel.scalar` function is every vehicle's law
+        (without ``table``).
     jit : bool
         Compile with numba (cached on disk when possible), or run the source as plain Python.
+    table : LawTable, optional
+        Per-vehicle laws (a heterogeneous ring): one compiled branch per law structure, each
+        vehicle's structure and literals passed in arrays (:mod:`simulate._laws`).
     """
-    key = (sp_key(base), bool(jit))
+    key = (sp_key(base) if table is None else "laws:" + table.key, bool(jit))
     if key not in _KERNELS:
-        kernels = _compiled_cached(base) if jit else None
-        _KERNELS[key] = kernels if kernels is not None else _in_memory(base.scalar, jit)
+        kernels = _compiled_cached(base, table) if jit else None
+        _KERNELS[key] = kernels if kernels is not None else _in_memory(base, jit, table)
     return _KERNELS[key]

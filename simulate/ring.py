@@ -32,6 +32,7 @@ import sympy as sp
 
 from stability import equilibrium
 
+from ._laws import LawTable, law_table
 from .config import Perturbation, RingConfig  # noqa: F401 (Perturbation: in a doctest)
 from .kernel import make_kernel, sp_key, split_lag
 from .metrics import (
@@ -78,6 +79,11 @@ class _Plan:
     links: int
     lag_steps: int
     noise_rng: np.random.Generator | None
+    a: np.ndarray
+    law_kind: np.ndarray
+    law_c: np.ndarray
+    table: LawTable | None
+    base: CarFollowingModel
 
 
 _BASES: dict[str, CarFollowingModel] = {}
@@ -143,7 +149,11 @@ def initial_state(config: RingConfig, seed: int | None = None) -> tuple[Equilibr
     if seed is None:
         raise ValueError("initial_state needs a seed (config.seed is None)")
     M = config.vehicles
-    eq = equilibrium(_canonical(config.model), config.arrangement, config.headway, config.a)
+    vd = config.vehicle_definition
+    if vd is not None:  # every vehicle's own law: a common speed, a headway per vehicle
+        eq = vd.equilibrium(config.model, config.headway)
+    else:
+        eq = equilibrium(_canonical(config.model), config.arrangement, config.headway, config.a)
     if not (np.all(np.isfinite(eq.headways)) and np.isfinite(eq.speed)):
         raise ValueError(f"the base law {config.model.base.name} has no steady state at headway "
                          f"h = {config.headway:g} m (equilibrium speed {eq.speed})")
@@ -213,8 +223,27 @@ def _plan(config: RingConfig) -> _Plan:
     noise_rng = None
     if config.delay_noise is not None and links:
         noise_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
+    laws, law_of, a = config.vehicle_laws()
+    table = None
+    base = model.base
+    law_kind = np.zeros(M, dtype=np.int64)
+    law_c = np.zeros((M, 1))
+    if len(laws) == 1:  # one law (perhaps with per-vehicle a): the homogeneous kernel
+        base = _BASES.setdefault(sp_key(laws[0]), laws[0])
+    else:
+        table = law_table(laws)
+        if table is None:
+            raise ValueError("the laws of this heterogeneous ring cannot be compiled vehicle by vehicle "
+                             "(a law whose source is not a lambdified expression of h, Delta_v, v, a)")
+        law_kind = table.kind[law_of]
+        law_c = table.consts[law_of]
     return _Plan(config, seed, eq_h, float(eq.speed), x0, v0, terms, lags, tr_id,
-                 links, lag_steps, noise_rng)
+                 links, lag_steps, noise_rng, a, law_kind, law_c, table, base)
+
+
+def _kernel_key(plan: _Plan) -> str:
+    """Runs with the same key share one compiled kernel (one batch)."""
+    return sp_key(plan.base) if plan.table is None else "laws:" + plan.table.key
 
 
 class _NoiseStream:
@@ -264,7 +293,7 @@ def _run_group(plans: list[_Plan], backend: Backend,
                progress: Callable[[float], None] | None) -> list[SimulationResult]:
     cfg0 = plans[0].config
     B, M, N, dt, S = len(plans), cfg0.vehicles, cfg0.steps, cfg0.dt, cfg0.save_every
-    parallel, serial = make_kernel(cfg0.model.base, jit=(backend == "numba"))
+    parallel, serial = make_kernel(plans[0].base, jit=(backend == "numba"), table=plans[0].table)
     kernel = serial if B == 1 else parallel
     K = 1 if max(p.lag_steps for p in plans) == 0 else max(p.lag_steps for p in plans) + 1
     hx = np.empty((B, K, M))
@@ -300,7 +329,12 @@ def _run_group(plans: list[_Plan], backend: Backend,
     nlag = max(len(p.lags) for p in plans)
     DX = np.zeros((B, nlag, M))
     DV = np.zeros((B, nlag, M))
-    args = (dt, K, col("L"), col("a"), col("a_max"), col("a_brake"), col("tau_safe"),
+    width_c = max(p.law_c.shape[1] for p in plans)
+    law_c = np.zeros((B, M, width_c))
+    for b, p in enumerate(plans):
+        law_c[b, :, : p.law_c.shape[1]] = p.law_c
+    args = (dt, K, col("L"), np.stack([p.a for p in plans]), np.stack([p.law_kind for p in plans]), law_c,
+            col("a_max"), col("a_brake"), col("tau_safe"),
             col("vehicle_length"), col("cap_acceleration", np.bool_), col("emergency_braking", np.bool_),
             col("nonnegative_speed", np.bool_), col("settle_tol"),
             _pad([np.array([n for n, _ in p.lags], dtype=np.int64) for p in plans], 0),
@@ -381,7 +415,8 @@ def simulate_ensemble(
 ) -> list[SimulationResult]:
     """Run many configurations, advanced together along a batch axis.
 
-    Runs sharing the base law, vehicle count, ``T``, ``dt`` and save interval form one batch
+    Runs sharing the base law (or the structures of their vehicles' laws), vehicle count,
+    ``T``, ``dt`` and save interval form one batch
     (parallel over runs); arrangements, connections, delays, seeds and every other parameter
     may differ within a batch. Each result equals that of :func:`simulate` on its own.
     Stored frames cost ``16 * vehicles`` bytes per frame and run: for large ensembles use
@@ -408,7 +443,7 @@ def simulate_ensemble(
     plans = [_plan(c) for c in configs]
     groups: dict[tuple[Any, ...], list[int]] = {}
     for idx, c in enumerate(configs):
-        key = (sp_key(c.model.base), c.vehicles, c.steps, float(c.dt), c.save_every)
+        key = (_kernel_key(plans[idx]), c.vehicles, c.steps, float(c.dt), c.save_every)
         groups.setdefault(key, []).append(idx)
     out: list[SimulationResult | None] = [None] * len(configs)
     for idxs in groups.values():

@@ -77,6 +77,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -85,7 +86,10 @@ from stability.equilibrium import term_headways
 
 from .config import RingConfig
 
-__all__ = ["scheme_is_stable", "StepLimit", "step_limit", "GrowthBias", "growth_bias", "scheme_shift",
+if TYPE_CHECKING:
+    from stability import LinearRing
+
+__all__ = ["scheme_is_stable", "StepLimit", "step_limit", "GrowthBias", "growth_bias", "scheme_shift", "linear_ring",
            "MAX_BIAS_MODES"]
 
 #: At most this many Fourier modes (evenly spaced, both ends kept) enter :func:`growth_bias`.
@@ -174,13 +178,18 @@ def step_limit(config: RingConfig) -> StepLimit:
     True
     """
     model, arr = config.model, config.arrangement
-    eq = equilibrium(model, arr, config.headway, config.a)
+    vd = config.vehicle_definition
+    if vd is None:
+        eq = equilibrium(model, arr, config.headway, config.a)
+    else:  # every vehicle's own law and a, at the common-speed steady state
+        eq = vd.equilibrium(model, config.headway)
     laws = model.laws(arr)
     values = model.values
     hs = term_headways(model, laws, eq.headways, eq.speed)
     c_max, c_min, k_max = -math.inf, math.inf, 0.0
-    for law, H in zip(laws, hs):
-        fh, fdv, fv = (np.atleast_1d(x) for x in model.base.partials(H, config.a, speed=eq.speed))
+    for q, (law, H) in enumerate(zip(laws, hs)):
+        base, a = (model.base, config.a) if vd is None else (vd.law_at(q), float(vd.given_a[q]))
+        fh, fdv, fv = (np.atleast_1d(x) for x in base.partials(H, a, speed=eq.speed))
         w = np.array([float(t.weight.subs(values)) for t in law.terms])
         g = np.array([float(t.gaps) for t in law.terms])
         own_v = float(-(w * fv).sum())
@@ -283,6 +292,25 @@ def scheme_shift(ring, lam: complex, theta: float, h: float, a: float, dt: float
     return complex(-(dt * lam ** 3 / 2) * (u.conj() @ w) / (u.conj() @ dP @ w))
 
 
+def linear_ring(config: RingConfig) -> tuple[LinearRing, float]:
+    """The engine's linear ring of a run and the sensitivity argument that gives its vehicles'
+    own ``a``: for a heterogeneous ring (:attr:`.RingConfig.vehicle_ring`) the vehicles' mean
+    ``a`` under ``scan="a"`` (:meth:`stability.vehicles.VehicleRing.sensitivities`), else ``a``.
+
+    Examples
+    --------
+    >>> ring, a = linear_ring(RingConfig())
+    >>> ring.vehicles is None, a
+    (True, 0.6)
+    """
+    from stability import LinearRing
+
+    vd = config.vehicle_definition
+    if vd is None:
+        return LinearRing(config.model, config.arrangement), float(config.a)
+    return LinearRing(config.model, config.arrangement, vehicles=vd, scan="a"), float(np.mean(vd.given_a))
+
+
 def growth_bias(config: RingConfig) -> GrowthBias:
     """The rightmost root of every Fourier mode of a run's ring, from :mod:`stability`, and the
     scheme's shift of each (see the module docstring).
@@ -302,13 +330,13 @@ def growth_bias(config: RingConfig) -> GrowthBias:
     >>> growth_bias(cfg.replace(dt=0.01)).verdict_may_depend_on_dt
     False
     """
-    from stability import LinearRing, ring_modes, spectrum
+    from stability import ring_modes, spectrum
 
     theta = ring_modes(config.cells)
     if theta.size > MAX_BIAS_MODES:
         theta = theta[np.unique(np.round(np.linspace(0, theta.size - 1, MAX_BIAS_MODES)).astype(int))]
-    ring = LinearRing(config.model, config.arrangement)
-    h, a = config.headway, config.a
+    ring, a = linear_ring(config)
+    h = config.headway
     roots = np.asarray(spectrum(ring, h, a, theta).values, dtype=complex)
     keep = np.isfinite(roots)  # a mode without a root found
     theta, roots = theta[keep], roots[keep]

@@ -40,7 +40,7 @@ import threading
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from itertools import product
-from typing import Any, ClassVar, cast
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 
@@ -52,8 +52,12 @@ from .config import DelayNoise, Perturbation, RingConfig
 from .limits import check_workload, estimate_workload
 from .metrics import BRAKE_GAP, WINDOW, WINDOW_SAMPLE, summary_table
 
+if TYPE_CHECKING:
+    from stability.arrangement import Arrangement
+    from stability.vehicles import VehicleRing
+
 __all__ = ["SimulationTask", "simulation_sweep", "SEED_RULE", "FundamentalDiagram", "fundamental_diagram",
-           "unstable_headways", "check_fd_grid", "FD_AXES", "DECIDE_E_FOLDS"]
+           "unstable_headways", "check_fd_grid", "FD_AXES", "DECIDE_E_FOLDS", "VehicleSpec", "vehicle_ring_at"]
 
 #: The axes a fundamental diagram's sweep may have: one of ``h`` and ``L`` (the density), and seeds.
 FD_AXES = ("h", "L", "seed")
@@ -150,6 +154,10 @@ class SimulationTask(PlatoonSweepTask):
         (``cap_acceleration``, ``emergency_braking`` and ``nonnegative_speed`` all off) whose
         time step is beyond the explicit scheme's stability limit (:mod:`simulate.scheme`).
         Not part of the sweep's identity: it changes what is refused, not the results.
+    vehicle_spec : VehicleSpec, optional
+        Heterogeneous vehicles (``--hdv-param``, ``--cav-param``, ``--hdv-base``, ``--cav-base``,
+        ``--ring``), built at every point for its cell with the point's seed
+        (:func:`vehicle_ring_at`); part of the sweep's identity.
 
     Checks before any work (:meth:`prepare`): every corner of the grid is a valid configuration
     within the limits; no point starts with overlapping vehicles (every distinct initial state
@@ -176,7 +184,15 @@ class SimulationTask(PlatoonSweepTask):
     """
 
     force: bool = False
+    vehicle_spec: VehicleSpec | None = None
     _warnings: list = field(default_factory=list, init=False, repr=False)
+
+    def identity(self) -> dict[str, Any]:
+        """The base law, and the heterogeneous vehicles' description when there is one."""
+        out = super().identity()
+        if self.vehicle_spec is not None:
+            out["vehicles"] = self.vehicle_spec.describe()
+        return out
 
     kind: ClassVar[str] = "simulate"
     parameters: ClassVar[dict[str, Parameter]] = _PARAMETERS
@@ -268,7 +284,7 @@ class SimulationTask(PlatoonSweepTask):
                 cfg = self.config(pt)
                 check_workload(cfg, force=self.force)
                 initial_state(cfg)
-                key = (cfg.model, cfg.arrangement, cfg.headway, cfg.a, cfg.dt)
+                key = (cfg.model, cfg.arrangement, cfg.headway, cfg.a, cfg.dt, cfg.vehicle_ring)
                 if key not in limits:
                     limits[key] = step_limit(cfg)
                 lim = limits[key]
@@ -303,8 +319,12 @@ class SimulationTask(PlatoonSweepTask):
             noise = DelayNoise(pt["delay_noise"], pt["delay_noise_scale"], pt["delay_noise_hold"])
         if not math.isfinite(L):
             raise ValueError(f"ring length L = {L!r} is not finite")
+        ring = None
+        if self.vehicle_spec is not None:
+            ring = vehicle_ring_at(self.vehicle_spec, cell, pt["vehicles"], pt["seed"])
+            cell = ring.arrangement
         return RingConfig(
-            model=model, arrangement=cell, vehicles=pt["vehicles"], L=L, T=pt["T"], dt=pt["dt"],
+            model=model, arrangement=cell, vehicle_ring=ring, vehicles=pt["vehicles"], L=L, T=pt["T"], dt=pt["dt"],
             a=pt["a"], a_max=pt["a_max"], a_brake=pt["a_brake"], tau_safe=pt["tau_safe"],
             vehicle_length=pt["vehicle_length"], cap_acceleration=pt["cap_acceleration"],
             emergency_braking=pt["emergency_braking"], nonnegative_speed=pt["nonnegative_speed"],
@@ -322,6 +342,82 @@ class SimulationTask(PlatoonSweepTask):
                 results += simulate_ensemble(batch)
         table = summary_table(results)
         return {v.name: np.asarray(table[v.name], dtype=v.dtype) for v in _VARIABLES}
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """Heterogeneous vehicles as the command line gives them (:func:`stability.vehicles.vehicle_ring`).
+
+    Parameters
+    ----------
+    base : str
+        ``--base`` (each class's law unless ``hdv_base``/``cav_base``).
+    base_params : tuple of str
+        ``--base-param`` items.
+    ovf : (h_s, h_f, v_f), optional
+        ``--ovf``.
+    hdv_params, cav_params : tuple of str
+        ``--hdv-param`` and ``--cav-param`` items (a value may be a distribution).
+    hdv_base, cav_base : str, optional
+    ring : str, optional
+        ``--ring``: a ring file (it gives the arrangement).
+    """
+
+    base: str = "ovm"
+    base_params: tuple[str, ...] = ()
+    ovf: tuple[float, float, float] | None = None
+    hdv_params: tuple[str, ...] = ()
+    cav_params: tuple[str, ...] = ()
+    hdv_base: str | None = None
+    cav_base: str | None = None
+    ring: str | None = None
+
+    @property
+    def given(self) -> bool:
+        """Whether any heterogeneous option is set."""
+        return bool(self.hdv_params or self.cav_params or self.hdv_base or self.cav_base or self.ring)
+
+    def describe(self) -> str:
+        """One line (the sweep's identity and attributes)."""
+        parts = [f"{k}={v}" for k, v in (("hdv_params", self.hdv_params), ("cav_params", self.cav_params),
+                                         ("hdv_base", self.hdv_base), ("cav_base", self.cav_base),
+                                         ("ring", self.ring)) if v]
+        return "; ".join(parts)
+
+
+def vehicle_ring_at(spec: VehicleSpec, cell: Arrangement, vehicles: int, seed: int) -> VehicleRing:
+    """The heterogeneous ring of one run, as ``ringsim`` builds it from the same options.
+
+    A ring whose values are drawn per vehicle (or given row by row in a ring file) is the whole
+    ring, every vehicle drawn on its own from ``seed`` (as ``stabmap --ring-vehicles`` reads
+    it); otherwise the cell repeats.
+
+    Raises
+    ------
+    ValueError
+        One line: an unknown parameter, a malformed distribution, a bad ring file, a ring file
+        whose vehicles do not make up the ring, a class option for a class the ring lacks.
+    """
+    from stability.vehicles import vehicle_ring
+
+    ring = vehicle_ring(cell, spec.base, spec.base_params, spec.ovf, spec.hdv_params, spec.cav_params,
+                        spec.hdv_base, spec.cav_base, spec.ring, int(seed))
+    if ring is None:
+        raise ValueError("no heterogeneous vehicles given")
+    for cls, params, base in (("hdv", spec.hdv_params, spec.hdv_base), ("cav", spec.cav_params, spec.cav_base)):
+        if (params or base) and not (ring.classes == cls).any():
+            flag = f"--{cls}-param" if params else f"--{cls}-base"
+            raise ValueError(f"{flag} has no effect: the ring ({ring.arrangement.label}) has no {cls.upper()}s")
+    n = ring.size
+    if vehicles % n:
+        where = f"the ring file has {n} vehicles" if spec.ring else f"the cell has {n} vehicles"
+        raise ValueError(f"--vehicles {vehicles}: {where}, which does not divide {vehicles}")
+    if ring.rows is not None and vehicles != n:
+        raise ValueError(f"--vehicles {vehicles}: the ring file gives {n} vehicles one by one "
+                         f"(use --vehicles {n})")
+    if ring.random and vehicles != n:
+        ring = ring.repeated(vehicles // n)  # the whole ring, every vehicle drawn on its own
+    return ring
 
 
 def _batches(configs: list[RingConfig], limit: int) -> list[list[RingConfig]]:

@@ -180,6 +180,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--allow-negative-speed", action="store_true", help="do not clip speeds at 0")
     g.add_argument("--linear", action="store_true", help="all three modifications off")
     _add_base(g)
+    from stability.options import add_vehicle_options
+
+    h = si.add_argument_group("heterogeneous vehicles", "every vehicle its own class, law and parameters "
+                              "(as ringsim and stabmap read them); values drawn per vehicle come from "
+                              "each point's --seed")
+    add_vehicle_options(h)
     _add_common(si)
     si.add_argument_group("figure").add_argument(
         "--figure", metavar="FILE", default=None,
@@ -270,9 +276,14 @@ def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
 
         task = StabilityTask(base=base, growth_rate=not args.no_growth_rate)
     else:
-        from .sweep import SimulationTask
+        from .sweep import SimulationTask, VehicleSpec
 
-        task = SimulationTask(base=base, force=args.force)
+        spec = VehicleSpec(args.base, tuple(args.base_param), None if args.ovf is None else tuple(args.ovf),
+                           tuple(args.hdv_param), tuple(args.cav_param), args.hdv_base, args.cav_base, args.ring)
+        if spec.given and getattr(args, "figure", None) is not None:
+            raise ValueError("--figure draws the fundamental diagram of a homogeneous ring: it cannot be "
+                             "given with --hdv-param/--cav-param/--hdv-base/--cav-base/--ring")
+        task = SimulationTask(base=base, force=args.force, vehicle_spec=spec if spec.given else None)
     grid = Grid.of(**grid_from_args(args))
     figure = getattr(args, "figure", None)
     if figure is not None:
