@@ -430,7 +430,7 @@ def ring_file_case_ring(folder: str | None = None) -> VehicleRing:
     --------
     >>> ring = ring_file_case_ring()
     >>> ring.arrangement.label, ring.classes[:4].tolist()
-    ('3,1,1,1,1,3,1,1', ['hdv', 'hdv', 'cav', 'cav'])
+    ('3,1x4,3,1,1', ['hdv', 'hdv', 'cav', 'cav'])
     """
     import os
     import tempfile

@@ -138,18 +138,18 @@ def _compiled_cached(base, table: LawTable | None = None) -> tuple[Callable, Cal
     return mod.batch_parallel, mod.batch_serial
 
 
-def _in_memory(base, jit: bool, table: LawTable | None = None) -> tuple[Callable, Callable]:
+def _in_memory(scalar: Callable | None, jit: bool, table: LawTable | None = None) -> tuple[Callable, Callable]:
     ns: dict = {"__name__": "ringsim_kernel_inline"}
     exec(compile(_SOURCE, _kernel_source.__file__, "exec"), ns)
-    laws = {"_base": base.scalar} if table is None else {f"_law{k}": fn for k, fn in enumerate(table.functions)}
+    laws = {"_base": scalar} if table is None else {f"_law{k}": fn for k, fn in enumerate(table.functions)}
     ns.update(laws)
     exec(_HOMOGENEOUS if table is None else table.dispatcher_source(), ns)
     if jit:
         import numba
 
         opts: dict[str, Any] = dict(cache=False, nogil=True, error_model="numpy")
-        for name, fn in laws.items():
-            ns[name] = numba.njit(**opts)(fn)
+        for name, law in laws.items():
+            ns[name] = numba.njit(**opts)(law)
         ns["f"] = numba.njit(**opts)(ns["f"])
         for fn in ("lagged", "run_one", "batch_serial"):
             ns[fn] = numba.njit(**opts)(ns[fn])
@@ -188,5 +188,5 @@ def make_kernel(base, jit: bool = True, table: LawTable | None = None) -> tuple[
     key = (sp_key(base) if table is None else "laws:" + table.key, bool(jit))
     if key not in _KERNELS:
         kernels = _compiled_cached(base, table) if jit else None
-        _KERNELS[key] = kernels if kernels is not None else _in_memory(base, jit, table)
+        _KERNELS[key] = kernels if kernels is not None else _in_memory(base.scalar, jit, table)
     return _KERNELS[key]

@@ -328,6 +328,9 @@ def _config_from(d: dict[str, Any], path: str | Path) -> RingConfig:
     """The :class:`RingConfig` of a file's ``config`` entry (see :meth:`SimulationResult.to_npz`)."""
     from stability import PlatoonModel, parse_arrangement
 
+    if d.get("vehicle_ring") is not None:  # every vehicle's law: the file describes, not rebuilds, them
+        raise ValueError(f"{path}: a heterogeneous ring (vehicle_ring) cannot be rebuilt from the file: "
+                         f"pass config=RingConfig(..., vehicle_ring=...) of the run")
     law = d.get("base_law")
     if law is None:
         raise ValueError(f"{path}: the base law {d.get('base')!r} cannot be rebuilt from the file "

@@ -293,7 +293,8 @@ def _run_group(plans: list[_Plan], backend: Backend,
                progress: Callable[[float], None] | None) -> list[SimulationResult]:
     cfg0 = plans[0].config
     B, M, N, dt, S = len(plans), cfg0.vehicles, cfg0.steps, cfg0.dt, cfg0.save_every
-    parallel, serial = make_kernel(plans[0].base, jit=(backend == "numba"), table=plans[0].table)
+    table = {} if plans[0].table is None else {"table": plans[0].table}  # (the homogeneous call as before)
+    parallel, serial = make_kernel(plans[0].base, jit=(backend == "numba"), **table)
     kernel = serial if B == 1 else parallel
     K = 1 if max(p.lag_steps for p in plans) == 0 else max(p.lag_steps for p in plans) + 1
     hx = np.empty((B, K, M))
