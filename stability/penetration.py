@@ -40,7 +40,6 @@ Examples
 
 from __future__ import annotations
 
-import itertools
 import math
 import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -242,9 +241,9 @@ def growth_rate(ring: LinearRing, h: float, a: float, method: DelayMethod | str 
         A = np.zeros((d * n, d * n), dtype=float)
         A[: (d - 1) * n, n:] = np.eye((d - 1) * n)
         A[(d - 1) * n:, :] = -np.concatenate([c.real for c in C[:d]], axis=1) / scalar.real
-        roots = np.linalg.eigvals(A)
+        roots = np.asarray(np.linalg.eigvals(A), dtype=complex)
     else:
-        roots = matrix_polynomial_roots(C)
+        roots = np.asarray(matrix_polynomial_roots(C), dtype=complex)
     roots = roots[np.isfinite(roots)]
     if delayed and method.is_exact:
         order = np.argsort(-roots.real)
