@@ -182,9 +182,21 @@ def test_cli_json_contract_and_resume(tmp_path):
 def test_li_wang_zheng_formations_on_ovm_rings():
     """Li, Wang & Zheng 2020 find uniform spacing and one platoon the two optimal formations of
     2-4 AVs on OVM rings of 12-20 vehicles. Here the CAVs follow the paper's platoon laws (two-way
-    connection): the optimum over placements of k single connected CAVs, against one platoon of k."""
+    connection), which use only other CAVs' states: a CAV among HDVs drives like an HDV. So the
+    uniform spacing is as bad as an all-HDV ring (closed form 2 V' cos^2(pi/M)), the cluster of
+    k single connected CAVs is the optimum over their placements, and one platoon of k (k >= 3)
+    beats it."""
     for M, k in ((12, 2), (16, 3), (20, 4)):
         r = optimize_placement(PlatoonModel("twoway"), M, [1] * k, h=H)
-        platoon = analyse_ring(PlatoonModel("twoway"), f"{k},1x{M - k}", H, 1.0, growth=False).critical_a
         assert r.method == "exhaustive"
-        assert np.isfinite(r.best.critical_a) and np.isfinite(platoon)
+        hdv_ring = ovm_ring_critical(SLOPE, M)
+        cluster = "1x{},{}".format(M - k, ",".join(["1c"] * k) if k < 3 else f"1cx{k}")
+        assert r.best.arrangement == cluster and r.best.critical_a < hdv_ring - 0.05
+        assert r.worst.critical_a == pytest.approx(hdv_ring, rel=1e-9)
+        gaps = [(M - k) // k + (i < (M - k) % k) for i in range(k)]  # as even as the ring allows
+        uniform = ",".join(",".join(["1c"] + ["1"] * g) for g in gaps)
+        u = analyse_ring(PlatoonModel("twoway"), uniform, H, 1.0, growth=False).critical_a
+        assert u == pytest.approx(hdv_ring, rel=1e-9)
+        platoon = analyse_ring(PlatoonModel("twoway"), f"{k},1x{M - k}", H, 1.0, growth=False).critical_a
+        if k >= 3:
+            assert platoon < r.best.critical_a
