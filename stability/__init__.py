@@ -45,6 +45,7 @@ _EXPORTS = {
     "head_to_tail_response": "string_stability", "head_to_tail_transfer": "string_stability",
     "leader_response": "string_stability", "leader_transfer": "string_stability",
     "peak_gain": "string_stability",
+    "Distribution": "vehicles", "VehicleClass": "vehicles", "VehicleRing": "vehicles", "load_ring": "vehicles",
 }
 
 __all__ = ["__version__", *_EXPORTS]
@@ -111,4 +112,10 @@ if TYPE_CHECKING:  # the names as static analysers and IDEs see them
         leader_response as leader_response,
         leader_transfer as leader_transfer,
         peak_gain as peak_gain,
+    )
+    from .vehicles import (
+        Distribution as Distribution,
+        VehicleClass as VehicleClass,
+        VehicleRing as VehicleRing,
+        load_ring as load_ring,
     )

@@ -438,6 +438,8 @@ class LinearRing:
     @property
     def prefers_chain(self) -> bool:
         """Whether the O(n) chain determinant is cheaper than a dense one for this cell."""
+        if self.vehicles is not None:  # heterogeneous: rows free of the scanned a make dense pencils singular
+            return self.chain is not None
         limit = CHAIN_MIN_VEHICLES_COMMON if self.common_point else CHAIN_MIN_VEHICLES
         return self.n >= limit and self.chain is not None
 

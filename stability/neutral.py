@@ -124,6 +124,11 @@ def _newton_update(g: np.ndarray, gw: np.ndarray, ga: np.ndarray) -> tuple[np.nd
         return (-g.real * ga.imag + ga.real * g.imag) / det, (-gw.real * g.imag + gw.imag * g.real) / det
 
 
+#: Segments a chain ring's phase may be subdivided into at once: beyond, the segment is left
+#: unresolved (and the answer uncertified) rather than exhausting memory.
+_SUBDIVISION_BUDGET = 20_000
+
+
 def _wrap(x: np.ndarray) -> np.ndarray:
     """Phase differences to ``[-pi, pi]``."""
     return x - 2 * np.pi * np.rint(x / (2 * np.pi))
@@ -209,6 +214,11 @@ class NeutralSolver:
         # the couplings weighted by those bounds: |weight| * bound (f >= 0, so this is exact)
         cp = r.couplings(partials=f)
         mag = np.abs(cp.coefficient)
+        if not taylor:  # every row's bound is B0 + B1 |lambda|: the positive root of |l|^2 - B1 |l| - B0
+            B0 = np.bincount(cp.row, weights=np.where(cp.order == 0, mag, 0.0), minlength=r.n)
+            B1 = np.bincount(cp.row, weights=np.where(cp.order == 1, mag, 0.0), minlength=r.n)
+            worst = float(np.max(0.5 * (B1 + np.sqrt(B1**2 + 4 * B0)), initial=0.0))
+            return 1.05 * worst + 0.05
         P = np.polynomial.polynomial
         worst = 0.0
         for i in range(r.n):
@@ -708,6 +718,8 @@ class NeutralSolver:
         for _ in range(8):
             if idx.size == 0:
                 return total, ok
+            if idx.size > _SUBDIVISION_BUDGET:  # a phase turning everywhere: give up, uncertified
+                break
             W = w0[:, None] + t * (w1 - w0)[:, None]
             S = s0[:, None] + t * (s1 - s0)[:, None]
             _, ph, mod = self._chain_factors(theta, 1j * W.ravel(), S.ravel(), np.repeat(hi, t.size), C)
@@ -763,9 +775,10 @@ class NeutralSolver:
                 prev = (ph[-1:], mod[-1:])
             for e, f, di, dk in ((e_w, f_w, 1, 0), (e_s, f_s, 0, 1)):
                 i, k = np.nonzero(f)
-                if i.size:
-                    e[i, k], _ = self._edge_turns(theta, np.full(i.size, row), omega[i], sig[k],
-                                                  omega[i + di], sig[k + dk], C)
+                for c in range(0, i.size, 2000):  # in chunks: the subdivision budget is per call
+                    ic, kc = i[c:c + 2000], k[c:c + 2000]
+                    e[ic, kc], _ = self._edge_turns(theta, np.full(ic.size, row), omega[ic], sig[kc],
+                                                    omega[ic + di], sig[kc + dk], C)
             wind = np.rint((e_w[:, :-1] + e_s[1:, :] - e_w[:, 1:] - e_s[:-1, :]) / (2 * np.pi))
             wind[omega[:-1] * omega[1:] <= 0, :] = 0  # the trivial root lambda = 0 at a = 0
             i, k = np.nonzero(wind)
@@ -1036,6 +1049,8 @@ class NeutralSolver:
         for _ in range(8):
             if hi.size == 0:
                 return total, start
+            if hi.size > _SUBDIVISION_BUDGET:
+                break
             pts = z0[:, None] + t[None, :] * (z1 - z0)[:, None]
             _, q, mq = self.ring.chain_factors(pts.ravel(), theta, self.method, pv, np.repeat(hi, t.size))
             if theta == 0.0:

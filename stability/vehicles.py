@@ -403,7 +403,9 @@ class VehicleRing:
 
     def repeated(self, cells: int) -> VehicleRing:
         """The same classes on ``cells`` copies of the cell, every vehicle drawn on its own."""
-        if self.rows is not None and cells != 1:
+        if cells == 1:
+            return self
+        if self.rows is not None:
             raise ValueError("a ring given vehicle by vehicle cannot be repeated")
         return VehicleRing(Arrangement(self.arrangement.platoons * cells), self.hdv, self.cav, self.seed)
 
@@ -492,8 +494,11 @@ def _equilibrium(ring: VehicleRing, model: PlatoonModel, h: float) -> Equilibriu
         rows = sps.csr_matrix((np.ones(K), (q_arr, np.arange(K))), shape=(n, K))
         J = sps.bmat([[rows @ Jg, sps.csr_matrix((rows @ Jv)[:, None])],
                       [sps.csr_matrix(np.ones((1, n))), None]], format="csc")
-        with np.errstate(all="ignore"):
-            step = spsolve(J, -res)
+        try:
+            with np.errstate(all="ignore"):
+                step = spsolve(J, -res)
+        except RuntimeError:  # a singular Jacobian (SuperLU): no Newton step from here
+            break
         if not np.all(np.isfinite(step)):
             break
         frac = 1.0
@@ -554,7 +559,7 @@ def load_ring(path: str | Path, hdv: VehicleClass | None = None, cav: VehicleCla
     rows ``[[vehicle]]``, front to back, with ``class`` (``"hdv"`` or ``"cav"``), ``platoon``
     (consecutive CAVs with the same id form a platoon) and values. CSV: one row per vehicle,
     front to back, columns ``class``, ``platoon`` and parameter names (empty cell: the class's
-    value).
+    value; a distribution is quoted, ``"U(0.5,0.7)"``, for its comma).
 
     Parameters
     ----------
@@ -629,6 +634,7 @@ def load_ring(path: str | Path, hdv: VehicleClass | None = None, cav: VehicleCla
 def _ring_from_rows(rows: list[dict[str, Any]], hdv: VehicleClass, cav: VehicleClass, seed: int,
                     arrangement: Any, where: str) -> VehicleRing:
     classes, pids, values = [], [], []
+    known = {"a", *_law_parameters(hdv.base), *_law_parameters(cav.base)}
     for k, row in enumerate(rows, start=1):
         cls = str(row.get("class", "")).strip().lower()
         if cls not in ("hdv", "cav"):
@@ -639,11 +645,13 @@ def _ring_from_rows(rows: list[dict[str, Any]], hdv: VehicleClass, cav: VehicleC
         for key, val in row.items():
             if key in _ROW_KEYS:
                 continue
-            if key not in allowed:
-                raise ValueError(f"unknown column {key!r} for a {cls.upper()} with law {law!r} "
-                                 f"(expected class, platoon, {', '.join(sorted(allowed))})")
+            if key not in known:
+                raise ValueError(f"unknown column {key!r} (expected class, platoon, {', '.join(sorted(known))})")
             if val is None or (isinstance(val, str) and not val.strip()):
-                continue
+                continue  # the class's value (a column of the other class's law stays empty here)
+            if key not in allowed:
+                raise ValueError(f"vehicle {k}: a {cls.upper()} with law {law!r} has no parameter {key!r} "
+                                 f"(its parameters: {', '.join(sorted(allowed))})")
             vals[key] = parse_value(val if not isinstance(val, str) else val.strip())
         classes.append(cls)
         pids.append(str(row.get("platoon", "") or "").strip())

@@ -197,6 +197,10 @@ class RingDDE:
     arrangement: object
     M: int
     h: float
+    #: a heterogeneous ring (``stability.vehicles.VehicleRing`` of the whole ring): each vehicle
+    #: its own law and sensitivity; ``scan`` says what the argument ``a`` sets
+    vehicles: object = None
+    scan: str = "a"
     lags: list = field(init=False)
 
     def __post_init__(self):
@@ -220,6 +224,13 @@ class RingDDE:
         self._lag_index = np.searchsorted(self.lags, lag)
         self._own_lag = self.lags.index(tau_r)
         self._f = _complex_law(m.base)
+        self._gaps0 = None
+        if self.vehicles is not None:
+            if self.vehicles.size != self.M:
+                raise ValueError("the vehicles must be the whole ring")
+            # each vehicle's own law (the package's SymPy expression, compiled here)
+            self._laws = [_complex_law(law) for law in self.vehicles.laws]
+            self._law_of_row = self.vehicles.law_of[veh]
 
     @property
     def delayed(self) -> bool:
@@ -242,8 +253,54 @@ class RingDDE:
         H = s * (X[l, j] + self._wrap.reshape(shape) - X[l, i]) / g
         DV = s * (V[l, j] - V[l, i]) / g
         out = np.zeros((self.M,) + X.shape[2:], dtype=np.result_type(X, V))
-        np.add.at(out, i, self._w.reshape(shape) * self._f(H, DV, V[self._own_lag, i], a))
+        if self.vehicles is None:
+            np.add.at(out, i, self._w.reshape(shape) * self._f(H, DV, V[self._own_lag, i], a))
+            return out
+        sens = self.vehicles.sensitivities(self.scan, a)[i].reshape(shape)
+        vown = V[self._own_lag, i]
+        f = np.zeros(H.shape, dtype=out.dtype)
+        for L, law in enumerate(self._laws):
+            rows = self._law_of_row == L
+            f[rows] = law(H[rows], DV[rows], vown[rows], sens[rows])
+        np.add.at(out, i, self._w.reshape(shape) * f)
         return out
+
+    def steady_state(self, a: float):
+        """Gaps (rear to front) and common speed with every acceleration zero and the gaps
+        summing to ``M h``: the nonlinear ring's own equations, solved by ``scipy.optimize.root``
+        from equal gaps (independent of the package's equilibrium solver)."""
+        from scipy.optimize import root
+
+        M, L = self.M, len(self.lags)
+        if self.vehicles is None:
+            return np.full(M, self.h), self.equilibrium_speed(a)
+
+        sens = self.vehicles.sensitivities(self.scan, a)
+
+        def residual(z):
+            gaps, v0 = z[:M], z[M]
+            x0 = np.concatenate(([0.0], np.cumsum(gaps)[:-1]))
+            X0 = np.array([x0 - v0 * s for s in self.lags])
+            acc = self.accelerations(X0, np.full((L, M), v0), a).real / sens  # each law in its own units
+            return np.append(acc, gaps.sum() / M - self.h)
+
+        def speed(q):  # each vehicle's own steady speed at the mean headway: the starting guess
+            f = self._laws[self.vehicles.law_of[q]]
+            g = lambda u: float(np.real(f(self.h, 0.0, u, sens[q])))
+            hi = 1.0
+            while g(hi) > 0 and hi < 1e6:
+                hi *= 2
+            return brentq(g, 0.0, hi) if g(0.0) > 0 else 0.0
+
+        last = getattr(self, "_last_steady", None)
+        if last is not None and np.max(np.abs(residual(last))) < 1e-10:  # still a steady state at this a
+            return last[:M], float(last[M])
+        v_start = float(np.mean([speed(q) for q in range(M)]))
+        sol = root(residual, np.append(np.full(M, self.h), v_start), method="hybr", tol=1e-14)
+        if np.max(np.abs(residual(sol.x))) > 1e-10:  # judged by the residual, not by the solver's flag
+            raise RuntimeError(f"reference: no steady state ({sol.message})")
+        self._last_steady = sol.x
+        return sol.x[:M], float(sol.x[M])
 
     def equilibrium_speed(self, a: float) -> float:
         """Speed ``v`` with ``f(h, 0, v) = 0`` (bracketed root of the law itself)."""
@@ -268,8 +325,8 @@ class RingDDE:
             ``B_k`` for each lag; ``B_0`` includes ``x' = v``.
         """
         M, L = self.M, len(self.lags)
-        v0 = self.equilibrium_speed(a)
-        x0 = self.h * np.arange(M)
+        gaps, v0 = self.steady_state(a)
+        x0 = np.concatenate(([0.0], np.cumsum(gaps)[:-1]))
         # the steady motion seen at each lag: x_i(t - s) = x_i(t) - v0 s
         X0 = np.array([x0 - v0 * s for s in self.lags])
         V0 = np.full((L, M), v0)
@@ -330,8 +387,8 @@ class DenseReference:
     #: :func:`scan_stable_set`; the observed spread under permutations is about 1e-15)
     noise_rel = 1e-12
 
-    def __init__(self, model, arrangement, M, h):
-        self.ring = RingDDE(model, arrangement, M, h)
+    def __init__(self, model, arrangement, M, h, vehicles=None, scan="a"):
+        self.ring = RingDDE(model, arrangement, M, h, vehicles, scan)
         if self.ring.delayed:
             raise ValueError("states are delayed: use SpectralReference")
         self.M = M
@@ -456,8 +513,8 @@ class SpectralReference:
     #: about 1e-11 of the resolved spectral radius where tiny roots cluster near 0)
     noise_rel = 1e-9
 
-    def __init__(self, model, arrangement, M, h, nodes: int = 20):
-        self.ring = RingDDE(model, arrangement, M, h)
+    def __init__(self, model, arrangement, M, h, nodes: int = 20, vehicles=None, scan="a"):
+        self.ring = RingDDE(model, arrangement, M, h, vehicles, scan)
         if not self.ring.delayed:
             raise ValueError("no state is delayed: use DenseReference")
         self.M, self.nodes = M, int(nodes)
@@ -658,7 +715,7 @@ def scan_stable_set(growth_rate, a_max: float, scale: float, rtol: float = 1e-10
                       count[0])
 
 
-def reference_stable_set(model, arrangement, M, h, a_max, nodes: int = 20, **scan_kw):
+def reference_stable_set(model, arrangement, M, h, a_max, nodes: int = 20, vehicles=None, scan="a", **scan_kw):
     """The stable intervals of ``a`` of a finite ring from the full, unreduced system.
 
     Dense eigenvalues of the ``2M x 2M`` Jacobian when no state is delayed (a communication
@@ -671,9 +728,9 @@ def reference_stable_set(model, arrangement, M, h, a_max, nodes: int = 20, **sca
         With an extra attribute ``reference``, the :class:`DenseReference` or
         :class:`SpectralReference` used.
     """
-    ring = RingDDE(model, arrangement, M, h)
-    ref = (SpectralReference(model, arrangement, M, h, nodes) if ring.delayed
-           else DenseReference(model, arrangement, M, h))
+    ring = RingDDE(model, arrangement, M, h, vehicles, scan)
+    ref = (SpectralReference(model, arrangement, M, h, nodes, vehicles, scan) if ring.delayed
+           else DenseReference(model, arrangement, M, h, vehicles, scan))
     scale = float(model.base.slope(h)) if model.base.ovf is not None else 1.0
     out = scan_stable_set(ref.growth_rate, a_max, scale, **scan_kw)
     out.reference, out.noise_rel = ref, ref.noise_rel
