@@ -97,6 +97,7 @@ nitpick_ignore_regex = [
     ("py:.*", r"(xarray|distributed|dask)(\..+)?"),  # parameter sweeps
     ("py:.*", r"(pathlib|argparse|collections\.abc|typing|os|concurrent\.futures)\..+"),  # standard library
     ("py:class", r"ArrayLike"),  # numpy.typing.ArrayLike, imported by name in the annotations
+    ("py:.*", r"(stability|simulate)\._\w+(\..+)?"),  # private modules (in public annotations)
 ]
 
 # ---- HTML ------------------------------------------------------------------------------------

@@ -285,7 +285,7 @@ class RingConfig:
 
     @cached_property
     def vehicle_definition(self) -> VehicleRing | None:
-        """:attr:`vehicle_ring` with ``a`` as the sensitivity of a class that sets none
+        """``vehicle_ring`` with ``a`` as the sensitivity of a class that sets none
         (``None`` for a homogeneous ring)."""
         vr = self.vehicle_ring
         if vr is None:
@@ -299,7 +299,7 @@ class RingConfig:
 
     @property
     def heterogeneous(self) -> bool:
-        """Whether the vehicles differ in law or sensitivity (:attr:`vehicle_ring`)."""
+        """Whether the vehicles differ in law or sensitivity (``vehicle_ring``)."""
         vd = self.vehicle_definition
         return vd is not None and not vd.is_uniform()
 

@@ -448,7 +448,7 @@ def heterogeneous_cases(vehicles: int = 40, quick: bool = False) -> list[Crossva
     """Heterogeneous rings (:mod:`stability.vehicles`): drivers drawn at random, CAVs with
     another law than the HDVs (FVDM, IDM), a reaction time with a communication delay, a ring
     file. The prediction is :class:`stability.LinearRing` with ``vehicles=`` of the same
-    definition the simulator runs (:attr:`.RingConfig.vehicle_ring`).
+    definition the simulator runs (``RingConfig.vehicle_ring``).
 
     A drawn cell repeats around the ring (every cell the same drivers: Bloch modes, a mode
     start) unless its name says *whole ring* (one cell of every vehicle, a random start). The

@@ -183,7 +183,7 @@ def make_kernel(base, jit: bool = True, table: LawTable | None = None) -> tuple[
         Compile with numba (cached on disk when possible), or run the source as plain Python.
     table : LawTable, optional
         Per-vehicle laws (a heterogeneous ring): one compiled branch per law structure, each
-        vehicle's structure and literals passed in arrays (:mod:`simulate._laws`).
+        vehicle's structure and literals passed in arrays (``simulate._laws``).
     """
     key = (sp_key(base) if table is None else "laws:" + table.key, bool(jit))
     if key not in _KERNELS:

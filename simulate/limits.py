@@ -7,7 +7,9 @@ vehicle-steps it advances:
   and summaries: 24 bytes per vehicle and frame;
 * the history ring buffer of the longest delay: 16 bytes per vehicle and step of lag;
 * delay-noise blocks (stochastic delays only): 8 bytes per link and step of a 500-step block;
-* the vehicle laws' tables, built in Python: about 1 KiB per vehicle.
+* the vehicle laws' tables, built in Python: about 1 KiB per vehicle;
+* the last window's speed samples (:func:`~simulate.metrics.last_window`): 8 bytes per vehicle
+  and sample.
 
 The compiled kernel advances about ``3e7`` vehicle-steps per second on one core.
 :func:`check_workload` refuses work above :data:`MAX_VEHICLE_STEPS` (about five minutes of one
@@ -33,6 +35,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from .config import RingConfig
+from .metrics import last_window
 
 __all__ = ["MAX_VEHICLE_STEPS", "MAX_BYTES", "VEHICLE_STEPS_PER_SECOND", "Workload",
            "estimate_workload", "check_workload"]
@@ -120,7 +123,8 @@ def estimate_workload(configs: RingConfig | Iterable[RingConfig]) -> Workload:
         vsteps += M * N
         frame_total += fb
         history_total += 16 * M * K
-        total += fb + 16 * M * K + 8 * links * _BLOCK + _PER_VEHICLE * M
+        window = last_window(float(c.T), float(c.dt)).samples
+        total += fb + 16 * M * K + 8 * links * _BLOCK + _PER_VEHICLE * M + 8 * M * window
     return Workload(runs, vehicles, steps, frames, vsteps, total, frame_total, history_total)
 
 

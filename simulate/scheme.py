@@ -294,7 +294,7 @@ def scheme_shift(ring, lam: complex, theta: float, h: float, a: float, dt: float
 
 def linear_ring(config: RingConfig) -> tuple[LinearRing, float]:
     """The engine's linear ring of a run and the sensitivity argument that gives its vehicles'
-    own ``a``: for a heterogeneous ring (:attr:`.RingConfig.vehicle_ring`) the vehicles' mean
+    own ``a``: for a heterogeneous ring (``RingConfig.vehicle_ring``) the vehicles' mean
     ``a`` under ``scan="a"`` (:meth:`stability.vehicles.VehicleRing.sensitivities`), else ``a``.
 
     Examples

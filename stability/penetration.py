@@ -20,7 +20,7 @@ Per share the study reports the stable fraction (with a Wilson confidence interv
 minimum, median and maximum of the critical ``a`` and of the growth rate, and the best and
 worst placements found (lowest and highest critical ``a``), each as an arrangement string that
 ``stabmap --arrangement`` reads. The points (connection x share x sample) run through the sweep
-machinery (:mod:`stability.sweeps`): in worker processes or on Dask, stored as they finish and
+machinery (:mod:`stability.sweeps.runner`): in worker processes or on Dask, stored as they finish and
 resumable when written to NetCDF.
 
 :func:`optimize_placement` searches the placement of a given set of platoons that minimises the
