@@ -20,6 +20,8 @@ import subprocess
 import sys
 import time
 
+import numpy as np
+
 import stability.linear as linear
 from stability import LinearRing, PlatoonModel, parse_arrangement
 from stability.neutral import NeutralSolver
@@ -53,8 +55,8 @@ def main() -> None:
             dense, st = solve_once(LinearRing(model, arr), 22.0)
         finally:
             linear.CHAIN_MIN_VEHICLES_COMMON = saved
-        print(f"   dense baseline {dense:.2f} s, ratio {dense / times[1][0]:.1f}x; same answer: "
-              f"{st.intervals.to_json() == times[1][1].intervals.to_json()}")
+        same = np.allclose(st.intervals.to_array(), times[1][1].intervals.to_array(), rtol=1e-9)
+        print(f"   dense baseline {dense:.2f} s, ratio {dense / times[1][0]:.1f}x; same intervals to 1e-9: {same}")
     big = VehicleRing(parse_arrangement("6x125,1x250"),
                       hdv=VehicleClass(values={"a": parse_value("U(0.5,0.7)"), "v_f": parse_value("N(20,1)")}),
                       cav=VehicleClass(values={"a": 1.0}), seed=1)

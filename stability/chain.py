@@ -207,33 +207,13 @@ class ChainDeterminant:
         ``arg(mu - 1)`` is followed directly while ``|mu| < 1`` at both ends (it stays within
         ``pi/2`` of ``pi``), else as ``arg mu + arg(1 - 1/mu)`` with ``arg mu`` as a sum.
         """
-        n, U = self.n, self.leader.size
-        d = ph1 - ph0
-        d = d - 2 * np.pi * np.rint(d / (2 * np.pi))
-        big = np.abs(d) > np.pi / 4
-        ds, du, dw, dk = d[:, :n], d[:, n:n + U], d[:, n + U:n + 2 * U], d[:, n + 2 * U:n + 3 * U]
-        c = n + 3 * U
-        tails = self.tail[self.tail >= 0]
-        steps = ds[:, self.free].sum(axis=-1) + du.sum(axis=-1)
-        flag = big[:, :n][:, self.free].any(axis=-1) | big[:, n:n + U].any(axis=-1)
-        # arg mu_1 = sum_p [arg s_L + arg s_tail - arg u_p + arg kappa_p] (+ a constant)
-        mu1 = ds[:, self.leader].sum(axis=-1) + ds[:, tails].sum(axis=-1) - du.sum(axis=-1) + dk.sum(axis=-1)
-        mu1_big = (big[:, self.leader].any(axis=-1) | big[:, tails].any(axis=-1) | big[:, n:n + U].any(axis=-1)
-                   | big[:, n + 2 * U:c].any(axis=-1))
-        # |mu| >= 1 at both ends: 1 - 1/mu stays in Re > 0; |mu| < 1 at both: mu - 1 in Re < 0;
-        # across |mu| = 1, 1 - 1/mu is trusted only while mu itself turns by less than pi/4
-        with np.errstate(invalid="ignore"):
-            hi0, hi1 = ~(mod0 < 1.0), ~(mod1 < 1.0)
-        large, mixed = hi0 | hi1, hi0 != hi1
-        steps += np.where(large[:, 0], mu1 + d[:, c + 1], d[:, c])
-        flag |= np.where(large[:, 0], mu1_big | big[:, c + 1], big[:, c])
-        flag |= mixed[:, 0] & (np.abs(mu1) > np.pi / 4)
-        arg_mu2 = dw.sum(axis=-1) - du.sum(axis=-1) - mu1
-        steps += np.where(large[:, 1], arg_mu2 + d[:, c + 3], d[:, c + 2])
-        flag |= np.where(large[:, 1], mu1_big | big[:, n + U:n + 2 * U].any(axis=-1) | big[:, c + 3], big[:, c + 2])
-        flag |= mixed[:, 1] & (np.abs(arg_mu2) > np.pi / 4)
-        flag |= ~np.isfinite(steps)
-        return np.where(np.isfinite(steps), steps, 0.0), flag
+        is_leader = np.zeros(self.n, dtype=np.bool_)
+        is_leader[self.leader] = True
+        is_tail = np.zeros(self.n, dtype=np.bool_)
+        is_tail[self.tail[self.tail >= 0]] = True
+        return _phase_steps(np.ascontiguousarray(ph0, dtype=float), np.ascontiguousarray(ph1, dtype=float),
+                            np.ascontiguousarray(mod0, dtype=float), np.ascontiguousarray(mod1, dtype=float),
+                            self.n, self.leader.size, self.free, is_leader, is_tail)
 
     def log_det(self, lam: np.ndarray, row_of: np.ndarray, coefficient: np.ndarray, slot: np.ndarray,
                 lag: np.ndarray, order: np.ndarray, delay: np.ndarray, reaction: np.ndarray) -> np.ndarray:
@@ -406,3 +386,68 @@ def _point(L, coef, slot, lag, order, delay, reaction, n, leader, tail, free, s,
         ph[c + 3] = 0.0
     total += f2
     return total
+
+
+@njit(cache=True)
+def _wrap(x):  # pragma: no cover - compiled
+    return x - 2.0 * math.pi * round(x / (2.0 * math.pi))
+
+
+@njit(parallel=True, cache=True)
+def _phase_steps(ph0, ph1, mod0, mod1, n, U, free, is_leader, is_tail):  # pragma: no cover - compiled
+    """:meth:`ChainDeterminant.phase_steps`, one row per thread step."""
+    K = ph0.shape[0]
+    steps = np.zeros(K)
+    flag = np.zeros(K, dtype=np.bool_)
+    q = math.pi / 4
+    for r in prange(K):
+        s_free = s_lt = s_u = s_w = s_k = 0.0
+        b_free = b_lt = b_u = b_w = b_k = False
+        for i in range(n):
+            d = _wrap(ph1[r, i] - ph0[r, i])
+            b = abs(d) > q
+            if free[i]:
+                s_free += d
+                b_free |= b
+            if is_leader[i] or is_tail[i]:  # the diagonal entries in d_p
+                s_lt += d
+                b_lt |= b
+        for p in range(U):
+            d = _wrap(ph1[r, n + p] - ph0[r, n + p])
+            s_u += d
+            b_u |= abs(d) > q
+            d = _wrap(ph1[r, n + U + p] - ph0[r, n + U + p])
+            s_w += d
+            b_w |= abs(d) > q
+            d = _wrap(ph1[r, n + 2 * U + p] - ph0[r, n + 2 * U + p])
+            s_k += d
+            b_k |= abs(d) > q
+        c = n + 3 * U
+        e = np.empty(4)
+        for j in range(4):
+            e[j] = _wrap(ph1[r, c + j] - ph0[r, c + j])
+        total = s_free + s_u
+        bad = b_free or b_u
+        # arg mu_1 = sum_p [arg s_L + arg s_tail - arg u_p + arg kappa_p] (+ a constant)
+        mu1 = s_lt - s_u + s_k
+        mu1_big = b_lt or b_u or b_k
+        # |mu| >= 1 at both ends: 1 - 1/mu stays in Re > 0; |mu| < 1 at both: mu - 1 in Re < 0;
+        # across |mu| = 1, 1 - 1/mu is trusted only while mu itself turns by less than pi/4
+        for m in range(2):
+            hi0 = not (mod0[r, m] < 1.0)
+            hi1 = not (mod1[r, m] < 1.0)
+            arg_mu = mu1 if m == 0 else s_w - s_u - mu1
+            if hi0 or hi1:
+                total += arg_mu + e[2 * m + 1]
+                bad = bad or mu1_big or abs(e[2 * m + 1]) > q or (m == 1 and b_w)
+            else:
+                total += e[2 * m]
+                bad = bad or abs(e[2 * m]) > q
+            if hi0 != hi1 and abs(arg_mu) > q:
+                bad = True
+        if math.isfinite(total):
+            steps[r] = total
+            flag[r] = bad
+        else:
+            flag[r] = True
+    return steps, flag

@@ -707,14 +707,14 @@ class NeutralSolver:
         return steps.reshape(shape), flag.reshape(shape)
 
     def _edge_turns(self, theta: float, hi: np.ndarray, w0: np.ndarray, s0: np.ndarray, w1: np.ndarray,
-                    s1: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    s1: np.ndarray, C: np.ndarray, points: int = 9) -> tuple[np.ndarray, np.ndarray]:
         """Change of ``arg det P(i omega; sigma)`` along straight edges ``(w0, s0) -> (w1, s1)`` of
         the ``(omega, sigma)`` plane, factor by factor, subdivided until no factor turns by more
         than ``pi / 4`` in a step; returns the changes and whether each edge resolved."""
         total = np.zeros(hi.size)
         ok = np.ones(hi.size, dtype=bool)
         idx = np.arange(hi.size)
-        t = np.linspace(0.0, 1.0, 9)
+        t = np.linspace(0.0, 1.0, points)
         for _ in range(8):
             if idx.size == 0:
                 return total, ok
@@ -803,7 +803,7 @@ class NeutralSolver:
                  (w0, s0, w0, sm), (w0, sm, w0, s1), (w1, s0, w1, sm), (w1, sm, w1, s1),
                  (wm, s0, wm, sm), (wm, sm, wm, s1), (w0, sm, wm, sm), (wm, sm, w1, sm)]
             a0, b0, a1, b1 = (np.concatenate(z) for z in zip(*x))
-            e, _ = self._edge_turns(theta, np.full(a0.size, row), a0, b0, a1, b1, C)
+            e, _ = self._edge_turns(theta, np.full(a0.size, row), a0, b0, a1, b1, C, points=3)
             e = e.reshape(12, -1)
             quarters = [  # counter-clockwise: bottom + right - top - left
                 (e[0] + e[8] - e[10] - e[4], (w0, wm, s0, sm)),
