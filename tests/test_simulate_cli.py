@@ -110,7 +110,8 @@ def _main(argv, capsys):
         (["--ovf", "7,37,inf"], "--ovf '7,37,inf': expected three finite numbers"),
         (["--N", "1000"], "arrangement '1000' has 1000 vehicles per cell, more than the 120 vehicles"),
         (["--vehicles", "12000", "--L", "264000", "--save-interval", "0.1"],
-         r"about 10.7 GiB of memory \(4e\+04 stored frames .* limit of 4 GiB: use a coarser --save-interval.*--force"),
+         r"about 10.8 GiB of memory \(4e\+04 stored frames of 12000 vehicles: 10.7 GiB\), above the limit of 4 GiB: "
+         r"use a coarser --save-interval.*--force"),
         (["--vehicles", "10000000", "--L", "1e9", "--T", "10"], r"GiB of memory .* use fewer --vehicles"),
         (["--vehicles", "1000000000000", "--L", "1e20"], "vehicle-steps"),
         (["--p", "0.5", "--model", "none"], "--p has no effect: only the two-way connection uses p"),
