@@ -21,7 +21,7 @@ that a dense determinant ignores:
    ``prod d_p - (-prod u_p)`` of the no-connection ring (``docs/findings.md``).
 
 The products are kept as a mantissa and a logarithmic scale, so rings of thousands of
-vehicles neither overflow nor underflow; :meth:`ChainDeterminant.log_det` returns
+vehicles neither overflow nor underflow; :meth:`ChainDeterminant.evaluate` returns
 ``log det P`` (any branch of the imaginary part). Rings with fewer than three platoons per
 cell have no such chain: :meth:`ChainDeterminant.build` returns ``None`` and the dense
 determinant serves.
@@ -61,7 +61,7 @@ class ChainDeterminant:
     """Where each entry of a cell's mode matrix sits in the chain of platoons.
 
     Build it with :meth:`build` from the laws of one cell; :meth:`slots` maps couplings
-    ``(row, col)`` to the chain's entries, and :meth:`log_det` evaluates the determinant.
+    ``(row, col)`` to the chain's entries, and :meth:`evaluate` evaluates the determinant.
 
     Attributes
     ----------
@@ -215,14 +215,9 @@ class ChainDeterminant:
                             np.ascontiguousarray(mod0, dtype=float), np.ascontiguousarray(mod1, dtype=float),
                             self.n, self.leader.size, self.free, is_leader, is_tail)
 
-    def log_det(self, lam: np.ndarray, row_of: np.ndarray, coefficient: np.ndarray, slot: np.ndarray,
-                lag: np.ndarray, order: np.ndarray, delay: np.ndarray, reaction: np.ndarray) -> np.ndarray:
-        """``log det P`` at points ``lam`` (any branch of the phase); :meth:`evaluate`'s first result."""
-        return self.evaluate(lam, row_of, coefficient, slot, lag, order, delay, reaction)[0]
-
 
 @njit(cache=True)
-def _log_scaled(z):  # pragma: no cover - compiled
+def _clog(z):  # pragma: no cover - compiled
     """``log z`` of a complex number (``-inf`` at 0)."""
     if z == 0:
         return complex(-np.inf, 0.0)
@@ -282,7 +277,7 @@ def _point(L, coef, slot, lag, order, delay, reaction, n, leader, tail, free, s,
         s[i] += L * L
     total = complex(0.0, math.pi) if U % 2 == 0 else complex(0.0, 0.0)  # (-1)^(U+1)
     for i in range(n):
-        lg = _log_scaled(s[i])
+        lg = _clog(s[i])
         ph[i] = lg.imag
         if free[i]:
             total += lg
@@ -308,14 +303,14 @@ def _point(L, coef, slot, lag, order, delay, reaction, n, leader, tail, free, s,
     log_wu = complex(0.0, 0.0)  # log prod (w_p / u_p) = log det of the monodromy matrix
     has_w = True
     for p in range(U):
-        lu = _log_scaled(u[p])
+        lu = _clog(u[p])
         ph[j + p] = lu.imag
         total += lu
         if w[p] == 0:
             has_w = False
             ph[j + U + p] = 0.0
         else:
-            lw = _log_scaled(w[p])
+            lw = _clog(w[p])
             ph[j + U + p] = lw.imag
             log_wu += lw - lu
     # monodromy M = A_{U-1} ... A_0, A_p = [[-d_p/u_p, -w_p/u_p], [1, 0]], renormalised (only
@@ -349,19 +344,19 @@ def _point(L, coef, slot, lag, order, delay, reaction, n, leader, tail, free, s,
         if math.isfinite(abs(rho)) and rho != 0 and d[p] != 0:
             kappa = 1.0 + w[p] / (d[p] * rho)
         rho = -(d[p] / u[p]) * kappa
-        lk = _log_scaled(kappa)
+        lk = _clog(kappa)
         ph[j + 2 * U + p] = lk.imag
-        log_mu1 += _log_scaled(rho)
+        log_mu1 += _clog(rho)
     c = j + 3 * U
     # mu_1 - 1 and mu_2 - 1, without overflow: through 1 - 1/mu where |mu| > 1
     mod[0] = math.exp(log_mu1.real) if log_mu1.real < 700 else np.inf
     if log_mu1.real < 0:
         mu1 = np.exp(log_mu1)
-        f1 = _log_scaled(mu1 - 1)
+        f1 = _clog(mu1 - 1)
         ph[c] = f1.imag
-        ph[c + 1] = _log_scaled(1 - 1 / mu1).imag if mu1 != 0 else 0.0
+        ph[c + 1] = _clog(1 - 1 / mu1).imag if mu1 != 0 else 0.0
     else:
-        g1 = _log_scaled(1 - np.exp(-log_mu1))
+        g1 = _clog(1 - np.exp(-log_mu1))
         f1 = log_mu1 + g1
         ph[c] = math.atan2(math.sin(f1.imag), math.cos(f1.imag))
         ph[c + 1] = g1.imag
@@ -371,11 +366,11 @@ def _point(L, coef, slot, lag, order, delay, reaction, n, leader, tail, free, s,
         mod[1] = math.exp(log_mu2.real) if log_mu2.real < 700 else np.inf
         if log_mu2.real < 0:
             mu2 = np.exp(log_mu2)
-            f2 = _log_scaled(mu2 - 1)
+            f2 = _clog(mu2 - 1)
             ph[c + 2] = f2.imag
-            ph[c + 3] = _log_scaled(1 - 1 / mu2).imag if mu2 != 0 else 0.0
+            ph[c + 3] = _clog(1 - 1 / mu2).imag if mu2 != 0 else 0.0
         else:
-            g2 = _log_scaled(1 - np.exp(-log_mu2))
+            g2 = _clog(1 - np.exp(-log_mu2))
             f2 = log_mu2 + g2
             ph[c + 2] = math.atan2(math.sin(f2.imag), math.cos(f2.imag))
             ph[c + 3] = g2.imag

@@ -46,7 +46,6 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -650,8 +649,6 @@ class NeutralSolver:
     def _det(self, theta: np.ndarray, lam: np.ndarray, s: np.ndarray, hi: np.ndarray, C: np.ndarray) -> np.ndarray:
         """``det P(lam; sigma)`` for candidates (arrays over candidates; ``theta`` too)."""
         pv = self._at(C[hi], s)
-        if self._chain:
-            return cast(np.ndarray, np.exp(self._log_det(theta, lam, pv)))
         if self._fast:
             K = self.ring.coupling_matrix(lam, theta, self.method)
             Dr = self.method.factor(lam, self.ring.reaction_delay)
