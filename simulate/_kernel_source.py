@@ -76,7 +76,8 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, law_kind, law_c, a_max, a_br
     and literals ``law_c[i]`` (ignored by the homogeneous build). Term ``k`` of vehicle ``i``
     (``t_start[i] <= k < t_start[i+1]``) reads vehicle
     ``t_other[k]`` (``+ t_wrap[k] L``) at lag ``t_ol[k]`` and itself at lag ``t_sl[k]`` (indices
-    into the lag table ``lag_n, lag_f``), over ``t_gaps[k]`` signed gaps, with weight ``t_w[k]``.
+    into the lag table ``lag_n, lag_f``), over ``t_gaps[k]`` signed gaps, with weight ``t_w[k]``;
+    vehicle ``i`` reads its own speed at lag ``tr_id[i]``, its reaction time ``t_tr[i]`` s.
     ``counters`` = (braking episodes, collision onsets, last unsettled step, the step whose state
     was not finite or -1, braking vehicle-steps, stopped vehicle-steps); ``extremes`` = (min
     speed, max speed, min headway). A braking step starts a new episode of its vehicle unless
@@ -91,8 +92,6 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, law_kind, law_c, a_max, a_br
     M = hx.shape[1]
     nlag = lag_n.shape[0]
     inv2ab = 1.0 / (2.0 * abs(a_brake))
-    tr_n = lag_n[tr_id]
-    tr_f = lag_f[tr_id]
     last = nsteps + 1 if final else nsteps
     n_brake = counters[0]
     n_coll = counters[1]
@@ -166,18 +165,19 @@ def run_one(hx, hv, g0, nsteps, final, dt, K, L, a, law_kind, law_c, a_max, a_br
             vi = DV[0, i]
             vl = vlead[i]
             # the car-following law on the delayed state
-            vr = DV[tr_id, i]
+            tri = tr_id[i]
+            vr = DV[tri, i]
             ai = a[i]
             total = 0.0
             for k in range(t_start[i], t_start[i + 1]):
                 jo = t_other[k]
                 if has_noise and t_link[k] >= 0:
                     tau = t_tau[k] + noise[s, t_link[k]]
-                    on, of = split(t_tr + tau, dt)
+                    on, of = split(t_tr[i] + tau, dt)
                     if t_self[k]:
                         sn, sf = on, of
                     else:
-                        sn, sf = tr_n, tr_f
+                        sn, sf = lag_n[tri], lag_f[tri]
                     xo = lagged(hx, c, K, on, of, jo)
                     vo = lagged(hv, c, K, on, of, jo)
                     xs = lagged(hx, c, K, sn, sf, i)

@@ -69,7 +69,8 @@ class Perturbation:
 class DelayNoise:
     """Random part ``r_d`` of a stochastic communication delay ``t_d = t0 + r_d``.
 
-    ``t0`` is the model's constant delay (``tau_f`` forward, ``tau_b`` backward). Each
+    ``t0`` is the link's constant delay (the model's ``tau_f`` forward, ``tau_b`` backward, or
+    the leader's own, :meth:`stability.vehicles.VehicleRing.delays`). Each
     communication link (a leader's term with a delay) draws its own ``r_d`` independently.
 
     Parameters
@@ -278,10 +279,17 @@ class RingConfig:
     @property
     def max_lag(self) -> float:
         """Longest time (s) back in the history any term reads."""
-        comm = max(self.model.tau_f, self.model.tau_b) if self.model.connection in ("front", "twoway") else 0.0
-        if self.delay_noise is not None and self.model.connection in ("front", "twoway"):
+        linked = self.model.connection in ("front", "twoway")
+        vd = self.vehicle_definition
+        if vd is not None and vd.own_delays:  # each vehicle's own (a bound: links and reactions)
+            d = vd.delays(self.model)
+            comm, react = (float(d[:, :2].max()) if linked else 0.0), float(d[:, 2].max())
+        else:
+            comm = max(self.model.tau_f, self.model.tau_b) if linked else 0.0
+            react = float(self.model.reaction_delay)
+        if self.delay_noise is not None and linked:
             comm += self.delay_noise.max_value
-        return float(self.model.reaction_delay) + comm
+        return react + comm
 
     @cached_property
     def vehicle_definition(self) -> VehicleRing | None:

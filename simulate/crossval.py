@@ -446,8 +446,9 @@ def ring_file_case_ring(folder: str | None = None) -> VehicleRing:
 
 def heterogeneous_cases(vehicles: int = 40, quick: bool = False) -> list[CrossvalCase]:
     """Heterogeneous rings (:mod:`stability.vehicles`): drivers drawn at random, CAVs with
-    another law than the HDVs (FVDM, IDM), a reaction time with a communication delay, a ring
-    file. The prediction is :class:`stability.LinearRing` with ``vehicles=`` of the same
+    another law than the HDVs (FVDM, IDM), a reaction time with a communication delay, every
+    link and driver with its own delay, a ring file. The prediction is
+    :class:`stability.LinearRing` with ``vehicles=`` of the same
     definition the simulator runs (``RingConfig.vehicle_ring``).
 
     A drawn cell repeats around the ring (every cell the same drivers: Bloch modes, a mode
@@ -485,9 +486,14 @@ def heterogeneous_cases(vehicles: int = 40, quick: bool = False) -> list[Crossva
          "3,1,1,3,1,1,1", ovm_hdv, VehicleClass("fvdm", {"a": U("U", 0.9, 1.3), "lambda_dv": 0.3}),
          4, 11, None),
         ("ring file front td=0.4", PlatoonModel("front", delay=0.4), "", ovm_hdv, fvdm_cav, 0, 12, None),
+        # every link its own delay, every driver its own reaction time
+        ("own delays whole td,tr ~ U", PlatoonModel("twoway"), "3,2,1,1,2,1,1",
+         VehicleClass("ovm", {"a": U("U", 0.5, 0.7), "reaction_delay": U("U", 0.1, 0.4)}),
+         VehicleClass("fvdm", {"a": 1.0, "lambda_dv": 0.3, "delay": U("U", 0.2, 0.8), "reaction_delay": 0.1}),
+         6, 11, None),
     ]
     if quick:
-        keep = {"het HDVs a,v_f ~ U", "FVDM CAVs none 4,1,1", "ring file front td=0.4"}
+        keep = {"het HDVs a,v_f ~ U", "FVDM CAVs none 4,1,1", "ring file front td=0.4", "own delays whole td,tr ~ U"}
         rows = [r for r in rows if r[0] in keep]
     out = []
     for name, model, spec, hdv, cav, seed, whole, mode in rows:

@@ -31,6 +31,7 @@ import numpy as np
 import sympy as sp
 
 from stability import equilibrium
+from stability.vehicles import vehicle_values
 
 from ._laws import LawTable, law_table
 from .config import Perturbation, RingConfig  # noqa: F401 (Perturbation: in a doctest)
@@ -53,6 +54,7 @@ if TYPE_CHECKING:
     from stability.base import CarFollowingModel
     from stability.equilibrium import Equilibrium
     from stability.platoon import PlatoonModel
+    from stability.vehicles import VehicleRing
 
 __all__ = ["simulate", "simulate_ensemble", "grid", "initial_state", "CHUNK_STEPS"]
 
@@ -75,7 +77,8 @@ class _Plan:
     v0: np.ndarray
     terms: dict[str, np.ndarray]
     lags: list[tuple[int, float]]
-    tr_id: int
+    tr_id: np.ndarray
+    tau_r: np.ndarray
     links: int
     lag_steps: int
     noise_rng: np.random.Generator | None
@@ -99,8 +102,14 @@ def _canonical(model: PlatoonModel) -> PlatoonModel:
 _CELLS: dict[tuple[int, object], tuple[object, list[list[tuple[int, float, float, bool]]]]] = {}
 
 
-def _cell_terms(model: PlatoonModel, arrangement: Arrangement) -> list[list[tuple[int, float, float, bool]]]:
-    """Numeric ``(offset, weight, delay, is_link)`` of every term of every cell vehicle."""
+def _cell_terms(model: PlatoonModel, arrangement: Arrangement,
+                vehicles: VehicleRing | None = None) -> list[list[tuple[int, float, float, bool]]]:
+    """Numeric ``(offset, weight, delay, is_link)`` of every term of every cell vehicle; with
+    ``vehicles`` that set their own delays, each vehicle's (:meth:`.VehicleRing.delays`)."""
+    if vehicles is not None:
+        per = vehicle_values(model, vehicles)
+        return [[(t.offset, float(t.weight.subs(per[q])), float(t.delay.subs(per[q])), t.delay != sp.S.Zero)
+                 for t in law.terms] for q, law in enumerate(model.laws(arrangement))]
     hit = _CELLS.get((id(model), arrangement))
     if hit is not None and hit[0] is model:
         return hit[1]
@@ -179,9 +188,12 @@ def _plan(config: RingConfig) -> _Plan:
     eq, x0, v0 = initial_state(config, seed)
     eq_h = np.tile(eq.headways, config.cells)
 
-    tau_r = float(model.reaction_delay)
     headway_target = model.delay_target == "headway"
-    cell = _cell_terms(model, config.arrangement)
+    vd = config.vehicle_definition
+    own = vd if vd is not None and vd.own_delays else None
+    cell = _cell_terms(model, config.arrangement, own)
+    n = len(cell)
+    tau_cell = own.delays(model)[:, 2] if own is not None else np.full(n, float(model.reaction_delay))
     rows: dict[str, list[Any]] = {k: [] for k in ("other", "wrap", "gaps", "w", "ol", "sl",
                                               "link", "tau", "self")}
     lags: list[tuple[int, float]] = [(0, 0.0)]
@@ -192,17 +204,17 @@ def _plan(config: RingConfig) -> _Plan:
             lags.append(key)
         return lags.index(key)
 
-    tr_id = lag_id(tau_r)
+    tau_r = np.tile(tau_cell, M // n)
+    tr_id = np.array([lag_id(float(t)) for t in tau_r], dtype=np.int64)
     start = [0]
     links = 0
-    max_lag = tau_r
-    n = len(cell)
+    max_lag = float(tau_r.max())
     noise_max = config.delay_noise.max_value if config.delay_noise is not None else 0.0
     for i in range(M):
         for offset, weight, tau, is_link in cell[i % n]:
             j = i + offset
-            ol = lag_id(tau_r + tau)
-            sl = ol if headway_target else tr_id
+            ol = lag_id(tau_r[i] + tau)
+            sl = ol if headway_target else int(tr_id[i])
             rows["other"].append(j % M)
             rows["wrap"].append(float(j // M))
             rows["gaps"].append(float(offset))  # signed: H = (x_o - x_s) / offset
@@ -213,7 +225,7 @@ def _plan(config: RingConfig) -> _Plan:
             rows["tau"].append(tau)
             rows["self"].append(headway_target)
             links += int(is_link)
-            max_lag = max(max_lag, tau_r + tau + (noise_max if is_link else 0.0))
+            max_lag = max(max_lag, tau_r[i] + tau + (noise_max if is_link else 0.0))
         start.append(len(rows["other"]))
     kinds = {"other": np.uint64, "ol": np.uint64, "sl": np.uint64, "link": np.int64, "self": np.bool_}
     terms: dict[str, np.ndarray] = {k: np.asarray(vv, dtype=kinds.get(k, np.float64)) for k, vv in rows.items()}
@@ -237,7 +249,7 @@ def _plan(config: RingConfig) -> _Plan:
                              "(a law whose source is not a lambdified expression of h, Delta_v, v, a)")
         law_kind = table.kind[law_of]
         law_c = table.consts[law_of]
-    return _Plan(config, seed, eq_h, float(eq.speed), x0, v0, terms, lags, tr_id,
+    return _Plan(config, seed, eq_h, float(eq.speed), x0, v0, terms, lags, tr_id, tau_r,
                  links, lag_steps, noise_rng, a, law_kind, law_c, table, base)
 
 
@@ -340,10 +352,10 @@ def _run_group(plans: list[_Plan], backend: Backend,
             col("nonnegative_speed", np.bool_), col("settle_tol"),
             _pad([np.array([n for n, _ in p.lags], dtype=np.int64) for p in plans], 0),
             _pad([np.array([f for _, f in p.lags]) for p in plans], 0.0),
-            np.array([p.tr_id for p in plans], dtype=np.int64), np.stack([p.eq_h for p in plans]),
+            np.stack([p.tr_id for p in plans]), np.stack([p.eq_h for p in plans]),
             start, tab["other"], tab["wrap"], tab["gaps"], tab["w"], tab["ol"], tab["sl"],
             tab["link"], tab["tau"],
-            np.array([float(p.config.model.reaction_delay) for p in plans]), tab["self"])
+            np.stack([p.tau_r for p in plans]), tab["self"])
     tic = time.perf_counter()
     g = 0
     while g < N:

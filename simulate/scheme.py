@@ -83,6 +83,7 @@ import numpy as np
 
 from stability import equilibrium
 from stability.equilibrium import term_headways
+from stability.vehicles import vehicle_values
 
 from .config import RingConfig
 
@@ -184,13 +185,13 @@ def step_limit(config: RingConfig) -> StepLimit:
     else:  # every vehicle's own law and a, at the common-speed steady state
         eq = vd.equilibrium(model, config.headway)
     laws = model.laws(arr)
-    values = model.values
-    hs = term_headways(model, laws, eq.headways, eq.speed)
+    values = vehicle_values(model, vd, len(laws))
+    hs = term_headways(model, laws, eq.headways, eq.speed, values)
     c_max, c_min, k_max = -math.inf, math.inf, 0.0
     for q, (law, H) in enumerate(zip(laws, hs)):
         base, a = (model.base, config.a) if vd is None else (vd.law_at(q), float(vd.given_a[q]))
         fh, fdv, fv = (np.atleast_1d(x) for x in base.partials(H, a, speed=eq.speed))
-        w = np.array([float(t.weight.subs(values)) for t in law.terms])
+        w = np.array([float(t.weight.subs(values[q])) for t in law.terms])
         g = np.array([float(t.gaps) for t in law.terms])
         own_v = float(-(w * fv).sum())
         c_max = max(c_max, float((2 * np.abs(w * fdv) / g).sum()) + own_v)

@@ -47,6 +47,7 @@ import numpy as np
 from stability.base import CarFollowingModel, ovm
 from stability.model_parameters import MODEL_PARAMETERS, PlatoonSweepTask, explicit_parameters, schema_parameter
 from stability.sweeps import Grid, Parameter, SweepRun, Variable, run_sweep
+from stability.vehicles import VehicleSpec  # (re-exported: platoon-sweep simulate's vehicles)
 
 from .config import DelayNoise, Perturbation, RingConfig
 from .limits import check_workload, estimate_workload
@@ -344,47 +345,6 @@ class SimulationTask(PlatoonSweepTask):
         return {v.name: np.asarray(table[v.name], dtype=v.dtype) for v in _VARIABLES}
 
 
-@dataclass(frozen=True)
-class VehicleSpec:
-    """Heterogeneous vehicles as the command line gives them (:func:`stability.vehicles.vehicle_ring`).
-
-    Parameters
-    ----------
-    base : str
-        ``--base`` (each class's law unless ``hdv_base``/``cav_base``).
-    base_params : tuple of str
-        ``--base-param`` items.
-    ovf : (h_s, h_f, v_f), optional
-        ``--ovf``.
-    hdv_params, cav_params : tuple of str
-        ``--hdv-param`` and ``--cav-param`` items (a value may be a distribution).
-    hdv_base, cav_base : str, optional
-    ring : str, optional
-        ``--ring``: a ring file (it gives the arrangement).
-    """
-
-    base: str = "ovm"
-    base_params: tuple[str, ...] = ()
-    ovf: tuple[float, float, float] | None = None
-    hdv_params: tuple[str, ...] = ()
-    cav_params: tuple[str, ...] = ()
-    hdv_base: str | None = None
-    cav_base: str | None = None
-    ring: str | None = None
-
-    @property
-    def given(self) -> bool:
-        """Whether any heterogeneous option is set."""
-        return bool(self.hdv_params or self.cav_params or self.hdv_base or self.cav_base or self.ring)
-
-    def describe(self) -> str:
-        """One line (the sweep's identity and attributes)."""
-        parts = [f"{k}={v}" for k, v in (("hdv_params", self.hdv_params), ("cav_params", self.cav_params),
-                                         ("hdv_base", self.hdv_base), ("cav_base", self.cav_base),
-                                         ("ring", self.ring)) if v]
-        return "; ".join(parts)
-
-
 def vehicle_ring_at(spec: VehicleSpec, cell: Arrangement, vehicles: int, seed: int) -> VehicleRing:
     """The heterogeneous ring of one run, as ``ringsim`` builds it from the same options.
 
@@ -398,10 +358,7 @@ def vehicle_ring_at(spec: VehicleSpec, cell: Arrangement, vehicles: int, seed: i
         One line: an unknown parameter, a malformed distribution, a bad ring file, a ring file
         whose vehicles do not make up the ring, a class option for a class the ring lacks.
     """
-    from stability.vehicles import vehicle_ring
-
-    ring = vehicle_ring(cell, spec.base, spec.base_params, spec.ovf, spec.hdv_params, spec.cav_params,
-                        spec.hdv_base, spec.cav_base, spec.ring, int(seed))
+    ring = spec.ring(cell, seed)
     if ring is None:
         raise ValueError("no heterogeneous vehicles given")
     for cls, params, base in (("hdv", spec.hdv_params, spec.hdv_base), ("cav", spec.cav_params, spec.cav_base)):
@@ -410,7 +367,7 @@ def vehicle_ring_at(spec: VehicleSpec, cell: Arrangement, vehicles: int, seed: i
             raise ValueError(f"{flag} has no effect: the ring ({ring.arrangement.label}) has no {cls.upper()}s")
     n = ring.size
     if vehicles % n:
-        where = f"the ring file has {n} vehicles" if spec.ring else f"the cell has {n} vehicles"
+        where = f"the ring file has {n} vehicles" if spec.ring_file else f"the cell has {n} vehicles"
         raise ValueError(f"--vehicles {vehicles}: {where}, which does not divide {vehicles}")
     if ring.rows is not None and vehicles != n:
         raise ValueError(f"--vehicles {vehicles}: the ring file gives {n} vehicles one by one "

@@ -162,6 +162,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-growth-rate", action="store_true",
                    help="skip the rightmost roots (the costly part with delays)")
     _add_base(g)
+    from stability.options import add_vehicle_options
+
+    v = st.add_argument_group("heterogeneous vehicles", "every vehicle its own class, law and parameters "
+                              "(as stabmap reads them; a ring with drawn values needs --ring-vehicles)")
+    add_vehicle_options(v)
+    add_option(v, "seed", type=int, help="seed of the per-vehicle draws of --hdv-param/--cav-param [0]")
+    add_option(v, "scan")
     _add_common(st)
 
     si = subs.add_parser("simulate", help="ring-road runs: settled, settling time, spreads, collisions ...",
@@ -271,15 +278,22 @@ def run(argv: Sequence[str] | None = None, state: dict | None = None) -> int:
     check_extras(out=args.out, workers=args.workers, scheduler=args.scheduler)
     base = _base(args)
     task: PlatoonSweepTask
+    from stability.vehicles import VehicleSpec
+
+    spec = VehicleSpec(args.base, tuple(args.base_param), None if args.ovf is None else tuple(args.ovf),
+                       tuple(args.hdv_param), tuple(args.cav_param), args.hdv_base, args.cav_base, args.ring)
     if args.command == "stability":
         from stability.sweep_stability import StabilityTask
 
-        task = StabilityTask(base=base, growth_rate=not args.no_growth_rate)
+        if args.seed < 0:
+            raise ValueError(f"--seed {args.seed}: expected an integer >= 0")
+        if args.ring is not None and (getattr(args, _dest("N")) or getattr(args, _dest("arrangement"))):
+            raise ValueError("give either --ring or --N/--arrangement: the ring file gives the arrangement")
+        task = StabilityTask(base=base, growth_rate=not args.no_growth_rate,
+                             vehicle_spec=spec if spec.given else None, scan=args.scan, seed=args.seed)
     else:
-        from .sweep import SimulationTask, VehicleSpec
+        from .sweep import SimulationTask
 
-        spec = VehicleSpec(args.base, tuple(args.base_param), None if args.ovf is None else tuple(args.ovf),
-                           tuple(args.hdv_param), tuple(args.cav_param), args.hdv_base, args.cav_base, args.ring)
         if spec.given and getattr(args, "figure", None) is not None:
             raise ValueError("--figure draws the fundamental diagram of a homogeneous ring: it cannot be "
                              "given with --hdv-param/--cav-param/--hdv-base/--cav-base/--ring")

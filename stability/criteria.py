@@ -306,8 +306,8 @@ def longwave_coefficients(ring: LinearRing, h: float, sens: float,
     n = ring.n
     e2 = 0.0 if method.kind == "taylor" else 1.0
     mats = {k: np.zeros((n, n)) for k in ("0", "l", "e", "ll", "le", "ee")}
-    tr = ring.reaction_delay
-    for r, c, s, lag, kind, v in zip(cp.row, cp.col, cp.shift, cp.lag, cp.order, cp.coefficient):
+    reaction = cp.total_lag - cp.lag
+    for r, c, s, lag, tr, kind, v in zip(cp.row, cp.col, cp.shift, cp.lag, reaction, cp.order, cp.coefficient):
         L = lag + tr  # E(tau_r) E(lag) = exp(-lambda (tau_r + lag)) to second order
         # g(lambda) = lambda^kind E(lambda, L); its Taylor coefficients at 0
         if kind == 0:

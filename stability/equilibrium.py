@@ -9,7 +9,9 @@ steady state then has unequal headways within a cell, found here by solving
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -48,16 +50,17 @@ class Equilibrium:
 
 
 def term_headways(model: PlatoonModel, laws: tuple[VehicleLaw, ...], headways: npt.ArrayLike,
-                  speed: float) -> list[npt.NDArray[np.float64]]:
+                  speed: float, values: Sequence[Mapping[Any, float]] | None = None) -> list[npt.NDArray[np.float64]]:
     """Effective headway ``H_k`` of every term of every law at a steady state.
 
-    Returns a list (one per vehicle) of arrays (one value per term).
+    ``values``: the symbols' values per vehicle (own delays, :func:`.vehicles.vehicle_values`);
+    default the model's. Returns a list (one per vehicle) of arrays (one value per term).
     """
     n = len(laws)
     gaps = np.asarray(headways, dtype=float)
-    vals = model.values
     out = []
     for q, law in enumerate(laws):
+        vals = model.values if values is None else values[q]
         hs = []
         for t in law.terms:
             r = t.offset

@@ -12,7 +12,8 @@ matrix function per mode, ::
 
     P(lambda, theta) = lambda^2 I - E(tau_r) [ F_v lambda + sum_e c_e lambda^{s_e} E(tau_e) e^{i theta m_e} ],
 
-whose determinant is the mode's characteristic function (``E`` is the delay factor of
+(``E(tau_r)`` a diagonal matrix when the vehicles have their own reaction times) whose
+determinant is the mode's characteristic function (``E`` is the delay factor of
 :mod:`stability.delays`). When all terms are linearized at one point (delays on whole headways,
 the paper's reading) this is ``lambda^2 I - E(tau_r)[f_v lambda + (f_h + f_dv lambda) K(lambda, theta)]``
 with a coupling matrix ``K`` that depends on neither the headway nor the sensitivity.
@@ -36,7 +37,7 @@ from .delays import DelayMethod
 from .equilibrium import Equilibrium, equilibrium, term_headways
 from .platoon import PlatoonModel, VehicleLaw
 from .symbols import lam as lam_sym, p as p_sym, tau_b, tau_f, tau_r, theta as theta_sym
-from .vehicles import VehicleRing
+from .vehicles import VehicleRing, vehicle_values
 
 __all__ = ["LinearRing", "DelaySystem", "Couplings", "F_h", "F_dv", "F_v"]
 
@@ -152,7 +153,10 @@ class Couplings:
     coefficient : ndarray of float
         Weight times the base law's partial derivative at the linearization point.
     reaction_delay : float
-        ``tau_r``, s: delays every coupling of every vehicle.
+        ``tau_r``, s: delays every coupling of every vehicle (``nan`` when the vehicles have
+        reaction times of their own: see ``reaction``).
+    reaction : ndarray of float, optional
+        The reaction time of each coupling's vehicle (its row), s; ``None``: ``reaction_delay``.
     """
 
     row: np.ndarray
@@ -162,6 +166,12 @@ class Couplings:
     order: np.ndarray
     coefficient: np.ndarray
     reaction_delay: float
+    reaction: np.ndarray | None = None
+
+    @property
+    def total_lag(self) -> np.ndarray:
+        """Each coupling's whole delay, communication plus reaction time, s."""
+        return self.lag + (self.reaction_delay if self.reaction is None else self.reaction)
 
 
 class LinearRing:
@@ -188,7 +198,11 @@ class LinearRing:
                 raise ValueError(f"the vehicles are for the arrangement {vehicles.arrangement.label}, "
                                  f"not {arrangement.label}")
             vehicles.sensitivities(scan, 1.0)  # refuses an unknown scan, or one with no such class
-            if vehicles.is_uniform(scan):  # one law, one a: the homogeneous ring of that law
+            common = vehicles.uniform_delays(model)
+            if common is not None and vehicles.own_delays:  # one set of delays: the model's
+                model = dataclasses.replace(model, delay=common["delay"], delay_bwd=common["delay_bwd"],
+                                            reaction_delay=common["reaction_delay"])
+            if vehicles.is_uniform(scan) and common is not None:  # one law, one a: the homogeneous ring
                 model = dataclasses.replace(model, base=vehicles.laws[0])
                 vehicles = None
         self.model = model
@@ -204,13 +218,13 @@ class LinearRing:
         self.common_point = vehicles is None and (
             model.delay_target == "headway" or (model.tau_f == 0 and model.tau_b == 0))
         self._equilibria: dict[float, Any] = {}
+        #: the values of the model's symbols per vehicle (its own delays)
+        self._values = vehicle_values(model, vehicles, self.n)
         self._linearize()
 
     # -- symbolic linearization -------------------------------------------------------------
     def _linearize(self) -> None:
         remote_only = self.model.delay_target == "remote"
-        vals = self.model.values
-        args = [vals[s] for s in _VALUE_SYMBOLS]
         rows: list[tuple[Any, ...]] = []
         self._term_points: list[tuple[int, int]] = []
         for q, law in enumerate(self.laws):
@@ -218,7 +232,7 @@ class LinearRing:
             if not self.common_point:
                 first = len(self._term_points)
                 self._term_points.extend((q, k) for k in range(len(law.terms)))
-            factors, lags = lin.numeric(*args)
+            factors, lags = lin.numeric(*(self._values[q][s] for s in _VALUE_SYMBOLS))
             for (kind, offset, _lag, k, pi, _f), factor, lag in zip(lin.entries, factors, lags):
                 if factor == 0.0:
                     continue
@@ -232,6 +246,7 @@ class LinearRing:
         self._lag = np.array(arr[3], dtype=float)
         self._kind, self._point, self._partial = (np.array(x, dtype=int) for x in arr[4:7])
         self._factor = np.array(arr[7], dtype=float)
+        self._reaction = self.reaction_delays[self._row]
         self._check_structure()
 
     @cached_property
@@ -261,10 +276,39 @@ class LinearRing:
         if key(x) != key(dvm) or np.any(self._partial[x] != 0):
             raise RuntimeError("internal: headway and relative-speed couplings differ")
 
+    @cached_property
+    def reaction_delays(self) -> np.ndarray:
+        """Each cell vehicle's reaction time, s (rear to front)."""
+        return np.array([float(v[tau_r]) for v in self._values]) if self._values else np.zeros(0)
+
+    @property
+    def uniform_reaction(self) -> bool:
+        """Whether every vehicle has the same reaction time (:attr:`reaction_delay`)."""
+        r = self.reaction_delays
+        return bool(np.all(r == r[0]))
+
     @property
     def reaction_delay(self) -> float:
-        """The model's reaction time ``tau_r``, s."""
-        return float(self.model.reaction_delay)
+        """The reaction time ``tau_r`` of every vehicle, s.
+
+        Raises
+        ------
+        ValueError
+            When the vehicles have reaction times of their own (:attr:`reaction_delays`).
+        """
+        if not self.uniform_reaction:
+            raise ValueError("the vehicles have reaction times of their own: see reaction_delays")
+        return float(self.reaction_delays[0])
+
+    @property
+    def delayed(self) -> bool:
+        """Whether some coupling is delayed (a communication delay or a reaction time)."""
+        return bool(len(self.lags) > 1 or np.any(self.reaction_delays > 0))
+
+    @property
+    def max_delay(self) -> float:
+        """The longest delay of any coupling, communication and reaction time together, s."""
+        return float(np.max(self._lag + self._reaction, initial=0.0))
 
     @cached_property
     def lags(self) -> tuple[float, ...]:
@@ -282,7 +326,7 @@ class LinearRing:
             hs = term_headways(self.model, self.laws, eq.headways, eq.speed)
             return np.array([base.partials(hs[q][k], float(a), speed=eq.speed) for q, k in self._term_points])
         eq = self.equilibrium(h)
-        hs = term_headways(self.model, self.laws, eq.headways, eq.speed)
+        hs = term_headways(self.model, self.laws, eq.headways, eq.speed, self._values)
         q = np.array([q for q, _ in self._term_points])
         H = np.array([hs[q_][k] for q_, k in self._term_points])
         sens = self.vehicles.sensitivities(self.scan, float(a))[q]
@@ -353,9 +397,11 @@ class LinearRing:
         elif h is not None or a is not None:
             raise TypeError("give either h and a, or partials, not both")
         pv = np.asarray(partials)
+        uniform = self.uniform_reaction
         return Couplings(self._row.copy(), self._col.copy(), self._shift.copy(), self._lag.copy(),
                          self._kind.copy(), self._factor * pv[self._point, self._partial],
-                         self.reaction_delay)
+                         self.reaction_delay if uniform else np.nan,
+                         None if uniform else self._reaction.copy())
 
     def coupling_matrix(self, lam: ArrayLike, theta: ArrayLike, method: DelayMethod | str = "exact") -> np.ndarray:
         """The coupling matrix ``K(lambda, theta)`` (common-point case).
@@ -406,7 +452,10 @@ class LinearRing:
                 np.add.at(M, (self._row[sel], self._col[sel]), coeff[sel] * phase[sel])
                 w = method.factor(lam, lag) * (lam if kind else 1.0)
                 P = P - mag(w)[..., None, None] * mag(M)
-        P = mag(method.factor(lam, self.reaction_delay))[..., None, None] * P
+        if self.uniform_reaction:
+            P = mag(method.factor(lam, self.reaction_delay))[..., None, None] * P
+        else:  # each row delayed by its vehicle's reaction time
+            P = mag(np.stack([method.factor(lam, r) for r in self.reaction_delays], axis=-1))[..., None] * P
         if absolute:
             # numpy types arithmetic on untyped arrays as Any
             return cast(np.ndarray, (np.abs(lam) ** 2)[..., None, None] * np.eye(self.n) - P)
@@ -496,10 +545,15 @@ class LinearRing:
         rows = np.zeros(lam.size, dtype=np.int64) if row_of is None else np.asarray(row_of, dtype=np.int64)
         coef = (self._factor[None, None, :] * np.moveaxis(pv[:, self._point, self._partial, :], -1, 1)
                 * np.exp(1j * th[:, None, None] * self._shift[None, None, :]))
-        lag_index = np.searchsorted(np.array(self.lags), self._lag)
-        delay = np.stack([method.factor(lam, lag) for lag in self.lags], axis=-1)
-        reaction = method.factor(lam, self.reaction_delay) * np.ones(lam.size)
-        return self.chain.evaluate(lam, rows, coef, self._chain_slots, lag_index.astype(np.int64),
+        if self.uniform_reaction:
+            lag_index = np.searchsorted(np.array(self.lags), self._lag)
+            delay = np.stack([method.factor(lam, lag) for lag in self.lags], axis=-1)
+            reaction = method.factor(lam, self.reaction_delay) * np.ones(lam.size)
+        else:  # one delay factor per distinct (communication lag, reaction time) pair
+            pairs, lag_index = np.unique(np.column_stack((self._lag, self._reaction)), axis=0, return_inverse=True)
+            delay = np.stack([method.factor(lam, c) * method.factor(lam, r) for c, r in pairs], axis=-1)
+            reaction = np.ones(lam.size, dtype=complex)
+        return self.chain.evaluate(lam, rows, coef, self._chain_slots, np.ravel(lag_index).astype(np.int64),
                                    self._kind.astype(np.int64), delay, reaction,
                                    None if sigma is None else np.asarray(sigma, dtype=float).ravel())
 
@@ -508,7 +562,7 @@ class LinearRing:
         pv = self.partial_values(h, a)
         coeff = self._factor * pv[self._point, self._partial] * np.exp(1j * theta * self._shift)
         n = self.n
-        total = self._lag + self.reaction_delay
+        total = self._lag + self._reaction
         lags = sorted(set(total.tolist()) | {0.0})
         mats = []
         for lag in lags:
@@ -524,41 +578,42 @@ class LinearRing:
                           partials: np.ndarray | None = None) -> np.ndarray:
         """Coefficients ``C_j`` (lowest power first) of ``Q(lambda) P(lambda, theta)``.
 
-        ``Q`` is the product of the rational treatment's denominators (one per distinct delay),
-        so the result is a matrix polynomial whose eigenvalues are the characteristic roots plus,
-        possibly, zeros of ``Q`` (Pade poles, all in the left half-plane). Shape ``(d+1, n, n)``.
+        ``Q`` is the product of the rational treatment's denominators (one per distinct
+        communication delay and one per distinct reaction time), so the result is a matrix
+        polynomial whose eigenvalues are the characteristic roots plus, possibly, zeros of ``Q``
+        (Pade poles, all in the left half-plane). Shape ``(d+1, n, n)``.
         """
         method = DelayMethod.parse(method)
-        if method.is_exact and (len(self.lags) > 1 or self.reaction_delay > 0):
+        if method.is_exact and self.delayed:
             raise ValueError("exact delays do not give a matrix polynomial")
         pv = self.partial_values(h, a) if partials is None else partials
         coeff = self._factor * pv[self._point, self._partial] * np.exp(1j * theta * self._shift)
         P = np.polynomial.polynomial
-        rat = {}
-        for lag in set(self.lags) | {self.reaction_delay}:
-            num, den = method.polynomials(lag) if lag else (np.ones(1), np.ones(1))
-            rat[lag] = (num[::-1], den[::-1])  # lowest power first
-        comm = [lag for lag in self.lags if lag]
-        den_all = np.ones(1)
-        for lag in comm:
-            den_all = P.polymul(den_all, rat[lag][1])
-        den_r = rat[self.reaction_delay][1] if self.reaction_delay else np.ones(1)
-        Q = P.polymul(den_all, den_r)
-        num_r = rat[self.reaction_delay][0] if self.reaction_delay else np.ones(1)
+        one = np.ones(1)
+
+        def rational(lag: float) -> tuple[np.ndarray, np.ndarray]:  # lowest power first
+            if not lag:
+                return one, one
+            num, den = method.polynomials(lag)
+            return num[::-1], den[::-1]
+
+        # the factors of Q: ("c", lag) per communication delay, ("r", tau) per reaction time
+        factors = [("c", lag) for lag in self.lags if lag]
+        factors += [("r", float(r)) for r in np.unique(self.reaction_delays) if r]
+        Q = one
+        for _, lag in factors:
+            Q = P.polymul(Q, rational(lag)[1])
         terms: list[tuple[np.ndarray, np.ndarray]] = [(P.polymul(Q, [0, 0, 1]), np.eye(self.n, dtype=complex))]
-        for lag in self.lags:
-            scal = num_r.copy()
-            scal = P.polymul(scal, rat[lag][0] if lag else np.ones(1))
-            for other in comm:
-                if other != lag:
-                    scal = P.polymul(scal, rat[other][1])
-            for kind in (0, 1):
-                sel = (self._lag == lag) & (self._kind == kind)
-                if not np.any(sel):
-                    continue
-                M = np.zeros((self.n, self.n), dtype=complex)
-                np.add.at(M, (self._row[sel], self._col[sel]), coeff[sel])
-                terms.append((-P.polymul(scal, [0, 1]) if kind else -scal, M))
+        groups = np.column_stack((self._lag, self._reaction, self._kind))
+        for lag, react, kind in np.unique(groups, axis=0):
+            sel = (self._lag == lag) & (self._reaction == react) & (self._kind == kind)
+            scal = P.polymul(rational(lag)[0], rational(react)[0])
+            for f in factors:  # Q without this coupling's own denominators
+                if f != ("c", lag) and f != ("r", react):
+                    scal = P.polymul(scal, rational(f[1])[1])
+            M = np.zeros((self.n, self.n), dtype=complex)
+            np.add.at(M, (self._row[sel], self._col[sel]), coeff[sel])
+            terms.append((-P.polymul(scal, [0, 1]) if kind else -scal, M))
         deg = max(len(s) for s, _ in terms) - 1
         C = np.zeros((deg + 1, self.n, self.n), dtype=complex)
         for s, M in terms:

@@ -363,7 +363,8 @@ def stability_map(
                              f"{arrangement.size} (arrangement {arrangement.label})")
         vehicles = vehicles.repeated(ring_vehicles // arrangement.size)
         arrangement = vehicles.arrangement
-    heterogeneous = vehicles is not None and not vehicles.is_uniform(scan)
+    # own delays count as heterogeneous here (LinearRing folds equal ones into the model)
+    heterogeneous = vehicles is not None and (not vehicles.is_uniform(scan) or vehicles.own_delays)
     if ring_vehicles is not None:
         if isinstance(ring_vehicles, bool) or int(ring_vehicles) != ring_vehicles or ring_vehicles < 1:
             raise ValueError(f"ring vehicles M must be a positive integer, got {ring_vehicles!r}")

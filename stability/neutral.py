@@ -194,7 +194,7 @@ class NeutralSolver:
         self._kappa_memo: dict[tuple[object, ...], np.ndarray] = {}
         self.certify = bool(certify)
         self._real_mode = np.isclose(self.modes, 0.0) | np.isclose(self.modes, np.pi)
-        self._tau = max(ring.lags) + ring.reaction_delay
+        self._tau = ring.max_delay
 
     # -- bounds and grids ---------------------------------------------------------------------
     def _radius(self, C: np.ndarray) -> float:
@@ -227,8 +227,8 @@ class NeutralSolver:
                 if taylor and cp.lag[e]:
                     term = P.polymul(term, [1.0, cp.lag[e]])
                 rhs = P.polyadd(rhs, term)
-            if taylor and r.reaction_delay:
-                rhs = P.polymul(rhs, [1.0, r.reaction_delay])
+            if taylor and r.reaction_delays[i]:
+                rhs = P.polymul(rhs, [1.0, r.reaction_delays[i]])
             gap = P.polysub([0.0, 0.0, 1.0], rhs)  # |lambda|^2 - bound
             gap = np.trim_zeros(gap, "b")
             if gap.size < 3 or gap[-1] <= 0 or gap.size > 3 and gap[-1] <= 0:

@@ -162,10 +162,11 @@ OPTIONS: dict[str, Option] = _options(
     Option("ovf", "cosine optimal velocity function of the OVM/FVDM: h_s, h_f (m), v_f (m/s), as "
            "'7 37 20' or '7,37,20'", default=(7.0, 37.0, 20.0)),
     # the stability computation
-    Option("hdv_param", "a parameter of the HDVs' law (or their sensitivity a), overriding --base-param: "
-                        "NAME=VALUE, the value a number or a distribution drawn per vehicle, U(lo,hi), "
-                        "N(mean,sd) or LN(mu,sigma) (repeatable)"),
-    Option("cav_param", "as --hdv-param, for the CAVs (platoon members and single connected CAVs)"),
+    Option("hdv_param", "a parameter of the HDVs' law (or their sensitivity a, or their own "
+                        "reaction_delay), overriding --base-param: NAME=VALUE, the value a number or a "
+                        "distribution drawn per vehicle, U(lo,hi), N(mean,sd) or LN(mu,sigma) (repeatable)"),
+    Option("cav_param", "as --hdv-param, for the CAVs (platoon members and single connected CAVs); "
+                        "also delay and delay_bwd, a leader's own link delays"),
     Option("hdv_base", "base law of the HDVs: ovm, fvdm, idm or a model file (default: --base)"),
     Option("cav_base", "base law of the CAVs: ovm, fvdm, idm or a model file (default: --base)"),
     Option("ring", "the ring vehicle by vehicle: a TOML or CSV ring file (classes, platoons, "
@@ -180,6 +181,9 @@ OPTIONS: dict[str, Option] = _options(
     Option("ring_vehicles", "a finite ring of M vehicles (its discrete Fourier modes)", minimum=1,
            long_name="vehicles on a finite ring"),
     Option("theta_points", "continuum: mode angles in (0, pi]", default=64, minimum=2),
+    Option("hopf", "the Hopf bifurcation of the nonlinear ring at every end of the stable intervals: "
+                   "first Lyapunov coefficient, sub- or supercritical (--no-hopf: skip it)", default=True,
+           long_name="Hopf criticality at the boundaries"),
     # the simulation (the paper's Section 4)
     Option("vehicles", "vehicles on the ring", default=120, minimum=1),
     Option("L", "ring length", "m", 2640.0, minimum=0.0, exclusive=True),

@@ -14,7 +14,7 @@ O(M) chain determinant for long rings):
   that reaches ``a_max``; ``inf`` where no interval reaches it;
 * **the growth rate** at ``(h, a)`` (optional): the rightmost characteristic root, from the
   roots of a Pade [2/2] matrix polynomial refined by Newton's method on the exact
-  characteristic function (:func:`growth_rate`).
+  characteristic function (:func:`stability.roots.rightmost_root`).
 
 Per share the study reports the stable fraction (with a Wilson confidence interval), the
 minimum, median and maximum of the critical ``a`` and of the growth rate, and the best and
@@ -56,7 +56,7 @@ from .platoon import PlatoonModel
 from .sweeps import Grid, Parameter, SweepTask, Variable, run_sweep
 from .vehicles import SCANS, VehicleClass, VehicleRing
 
-__all__ = ["parse_sizes", "sample_arrangement", "canonical_rotation", "growth_rate", "wilson_interval",
+__all__ = ["parse_sizes", "sample_arrangement", "canonical_rotation", "wilson_interval",
            "RingVerdict", "analyse_ring", "Placement", "ShareResult", "PenetrationResult",
            "PenetrationTask", "penetration_study", "OptimizeResult", "optimize_placement",
            "plot_penetration"]
@@ -207,57 +207,6 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -
 
 # -- one ring ------------------------------------------------------------------------------------
 
-def growth_rate(ring: LinearRing, h: float, a: float, method: DelayMethod | str = "exact",
-                candidates: int = 8) -> float:
-    """Largest real part of the characteristic roots of a whole ring (one cell, mode 0), the
-    translation root excluded.
-
-    Without delays (or with a Pade or Taylor treatment): every eigenvalue of the matrix
-    polynomial. With exact delays: the ``candidates`` rightmost roots of the Pade [2/2]
-    matrix polynomial (conjugate pairs counted once), each refined by Newton's method on the
-    exact characteristic function (:func:`stability.roots.refine_root`) and kept if its backward
-    error is below ``1e-7``. Far cheaper than the spectral discretisation of
-    :func:`stability.roots.rightmost_root` for long rings (seconds instead of minutes at
-    M = 120), at the price that a root the Pade approximant misplaces badly could be missed;
-    :func:`analyse_ring` checks the sign against the argument-principle count.
-
-    Examples
-    --------
-    >>> from stability import PlatoonModel
-    >>> ring = LinearRing(PlatoonModel("ovm"), parse_arrangement("1x20"))
-    >>> bool(growth_rate(ring, 22.0, 1.0) > 0), bool(growth_rate(ring, 22.0, 2.5) < 0)   # 2 V' cos^2(pi/20)
-    (True, True)
-    """
-    from .roots import matrix_polynomial_roots, refine_root, residual
-
-    method = DelayMethod.parse(method)
-    delayed = len(ring.lags) > 1 or ring.reaction_delay > 0
-    poly = "pade:2" if (delayed and method.is_exact) else method
-    C = ring.matrix_polynomial(0.0, h, a, poly)
-    lead = C[-1]
-    scalar = lead[0, 0]
-    if scalar != 0 and np.allclose(lead, scalar * np.eye(lead.shape[0]), rtol=0, atol=1e-14 * abs(scalar)):
-        d, n = C.shape[0] - 1, C.shape[1]
-        A = np.zeros((d * n, d * n), dtype=float)
-        A[: (d - 1) * n, n:] = np.eye((d - 1) * n)
-        A[(d - 1) * n:, :] = -np.concatenate([c.real for c in C[:d]], axis=1) / scalar.real
-        roots = np.asarray(np.linalg.eigvals(A), dtype=complex)
-    else:
-        roots = np.asarray(matrix_polynomial_roots(C), dtype=complex)
-    roots = roots[np.isfinite(roots)]
-    if delayed and method.is_exact:
-        order = np.argsort(-roots.real)
-        upper = [r for r in roots[order] if r.imag >= -1e-9 and abs(r) > 1e-9][:candidates]
-        refined = refine_root(ring, np.array(upper, dtype=complex), 0.0, h, a, "exact")
-        ok = [r for r in refined if np.isfinite(r) and residual(ring, complex(r), 0.0, h, a) < 1e-7]
-        roots = np.array(ok, dtype=complex)
-    if roots.size:
-        i = int(np.argmin(np.abs(roots)))
-        if abs(roots[i]) < 1e-7:  # the translation root
-            roots = np.delete(roots, i)
-    return float(roots.real.max()) if roots.size else math.nan
-
-
 @dataclass(frozen=True)
 class RingVerdict:
     """What :func:`analyse_ring` finds for one ring.
@@ -333,7 +282,7 @@ def analyse_ring(model: PlatoonModel, arrangement: Arrangement | str, h: float, 
     (False, 1.6161, False)
     """
     from .neutral import NeutralSolver
-    from .roots import ring_modes
+    from .roots import rightmost_root, ring_modes
 
     arr = parse_arrangement(arrangement) if isinstance(arrangement, str) else arrangement
     ring = _linear_ring(model, arr, hdv, cav, scan, seed)
@@ -345,7 +294,7 @@ def analyse_ring(model: PlatoonModel, arrangement: Arrangement | str, h: float, 
         crit = math.inf if st.critical_a is None else float(st.critical_a)
         cert = bool(st.certified)
         inside = bool(st.intervals.contains(a))
-    g = growth_rate(ring, h, a, method) if growth else math.nan
+    g = rightmost_root(ring, h, a, ring_modes(1), method).growth_rate if growth else math.nan
     return RingVerdict(arr.label, count, crit, cert, inside, g)
 
 

@@ -6,6 +6,10 @@
 * Exact delays: the quasi-polynomial's rightmost roots are first approximated by a Chebyshev
   spectral discretization of the mode's delay system (:func:`stability.spectral.spectral_eigenvalues`)
   and then refined by Newton's method on ``det P(lambda)`` itself.
+* Long cells (whole rings given vehicle by vehicle, :attr:`.LinearRing.prefers_chain`): the
+  roots of the Pade ``[2/2]`` matrix polynomial seed Newton's method on ``det P`` evaluated
+  through the chain of platoons (:mod:`stability.chain`, O(n) per evaluation); a spectral
+  discretization of ``2n`` states would cost minutes at ``n = 120``.
 
 The translation root ``lambda = 0`` of mode ``theta = 0`` (a uniform shift of every vehicle) is
 removed, never reported as neutral stability.
@@ -75,11 +79,38 @@ def ring_modes(cells: int) -> np.ndarray:
 
 def residual(ring: LinearRing, lam: complex, theta: float, h: float, a: float,
              method: DelayMethod | str = "exact") -> float:
-    """Backward error ``sigma_min(P(lam)) / ||sum of |terms of P(lam)| ||_2`` (0 at an exact root)."""
+    """Backward error ``sigma_min(P(lam)) / ||sum of |terms of P(lam)| ||_2`` (0 at an exact root).
+
+    Cells of more than 256 vehicles: ``sigma_min`` is bounded from above by inverse iteration
+    (``||P x|| / ||x||`` after three steps), so a small value still proves a small backward error.
+    """
     x = np.array([lam])
-    s = np.linalg.svd(ring.mode_matrix(x, theta, h, a, method)[0], compute_uv=False)
-    scale = np.linalg.norm(ring.mode_matrix(x, theta, h, a, method, absolute=True)[0], 2)
-    return float(s[-1] / scale) if scale > 0 else (0.0 if s[-1] == 0 else np.inf)
+    P = ring.mode_matrix(x, theta, h, a, method)[0]
+    smin = _smallest_singular_value(P)
+    absP = ring.mode_matrix(x, theta, h, a, method, absolute=True)[0]
+    if P.shape[0] <= 256:
+        scale = float(np.linalg.norm(absP, 2))
+    else:  # sqrt(||.||_1 ||.||_inf) bounds the 2-norm from above: the error is not understated
+        scale = float(np.sqrt(np.abs(absP).sum(0).max() * np.abs(absP).sum(1).max()))
+    return float(smin / scale) if scale > 0 else (0.0 if smin == 0 else np.inf)
+
+
+def _smallest_singular_value(P: np.ndarray) -> float:
+    if P.shape[0] <= 256:
+        return float(np.linalg.svd(P, compute_uv=False)[-1])
+    try:
+        lu = scipy.linalg.lu_factor(P, check_finite=False)
+    except (ValueError, np.linalg.LinAlgError):
+        return 0.0
+    if not np.all(np.isfinite(lu[0])):
+        return 0.0
+    x = np.random.default_rng(0).normal(size=P.shape[0]) + 0j
+    for _ in range(3):
+        y = scipy.linalg.lu_solve(lu, x / np.linalg.norm(x), check_finite=False)
+        if not np.all(np.isfinite(y)) or not np.linalg.norm(y) > 0:
+            return 0.0
+        x = y
+    return float(np.linalg.norm(P @ x) / np.linalg.norm(x))
 
 
 def refine_root(ring: LinearRing, lam0: ArrayLike, theta: float, h: float, a: float,
@@ -91,20 +122,28 @@ def refine_root(ring: LinearRing, lam0: ArrayLike, theta: float, h: float, a: fl
     """
     lam = np.array(lam0, dtype=complex, ndmin=1)
     pv = ring.partial_values(h, a)
+    chain = ring.prefers_chain
     active = np.ones(lam.shape, dtype=bool)
     for _ in range(iterations):
         if not active.any():
             break
         x = lam[active]
         step_h = 1e-6 * np.maximum(1.0, np.abs(x))
-        P = ring.mode_matrix(x, theta, h, a, method, partials=pv)
-        dP = (ring.mode_matrix(x + step_h, theta, h, a, method, partials=pv)
-              - ring.mode_matrix(x - step_h, theta, h, a, method, partials=pv)) / (2 * step_h)[:, None, None]
-        try:
-            tr = np.trace(np.linalg.solve(P, dP), axis1=-2, axis2=-1)
-        except np.linalg.LinAlgError:
-            break
-        step = np.where(tr != 0, 1.0 / tr, 0.0)
+        if chain:  # det P and its derivative on one scale per point: g / g'
+            ld = ring.log_characteristic(np.concatenate((x, x + step_h, x - step_h)), theta, method, pv)
+            ld = ld.reshape(3, -1)
+            with np.errstate(all="ignore"):
+                g = np.exp(ld - ld[0].real)
+                step = g[0] * (2 * step_h) / (g[1] - g[2])
+        else:
+            P = ring.mode_matrix(x, theta, h, a, method, partials=pv)
+            dP = (ring.mode_matrix(x + step_h, theta, h, a, method, partials=pv)
+                  - ring.mode_matrix(x - step_h, theta, h, a, method, partials=pv)) / (2 * step_h)[:, None, None]
+            try:
+                tr = np.trace(np.linalg.solve(P, dP), axis1=-2, axis2=-1)
+            except np.linalg.LinAlgError:
+                break
+            step = np.where(tr != 0, 1.0 / tr, 0.0)
         step = np.where(np.isfinite(step), step, 0.0)
         # damp steps that would leave the neighbourhood of the current value
         limit = np.maximum(1.0, 0.25 * np.abs(x))
@@ -126,10 +165,23 @@ def _dedupe(roots: np.ndarray, tol: float = 1e-8) -> np.ndarray:
 
 
 def matrix_polynomial_roots(C: np.ndarray) -> np.ndarray:
-    """Eigenvalues of the matrix polynomial ``sum_j C_j lambda^j`` (finite ones)."""
+    """Eigenvalues of the matrix polynomial ``sum_j C_j lambda^j`` (finite ones).
+
+    A generalized eigenvalue problem of the companion pencil; a standard one (real where the
+    coefficients are) when the leading coefficient is a multiple of the identity.
+    """
     d, n = C.shape[0] - 1, C.shape[1]
     if d == 0:
         return np.zeros(0, dtype=complex)
+    lead = C[d]
+    c = lead[0, 0]
+    if c != 0 and np.allclose(lead, c * np.eye(n), rtol=0, atol=1e-14 * abs(c)):
+        real = not np.iscomplexobj(C) or not np.any(C.imag)
+        A1 = np.zeros((d * n, d * n), dtype=float if real else complex)
+        A1[: (d - 1) * n, n:] = np.eye((d - 1) * n)
+        low = np.concatenate([(x.real if real else x) for x in C[:d]], axis=1)
+        A1[(d - 1) * n:, :] = -low / (c.real if real else c)
+        return np.asarray(np.linalg.eigvals(A1), dtype=complex)
     A = np.zeros((d * n, d * n), dtype=complex)
     B = np.eye(d * n, dtype=complex)
     A[: (d - 1) * n, n:] = np.eye((d - 1) * n)
@@ -140,7 +192,7 @@ def matrix_polynomial_roots(C: np.ndarray) -> np.ndarray:
 
 
 def _default_nodes(ring: LinearRing, h: float, a: float) -> int:
-    tau = max(ring.lags) + ring.reaction_delay
+    tau = ring.max_delay
     pv = np.abs(ring.partial_values(h, a)).max()
     return int(np.clip(20 + 3 * tau * (1 + pv), 20, 36))
 
@@ -175,8 +227,10 @@ def mode_roots(ring: LinearRing, theta: float, h: float, a: float,
     method = DelayMethod.parse(method)
     n = ring.n
     count = 2 * n if count is None else count
-    delayed = len(ring.lags) > 1 or ring.reaction_delay > 0
-    if method.is_exact and delayed:
+    delayed = ring.delayed
+    if ring.prefers_chain:
+        roots = _chain_candidates(ring, theta, h, a, method, count)
+    elif method.is_exact and delayed:
         sys = ring.delay_system(theta, h, a)
         approx = spectral_eigenvalues(sys, nodes or _default_nodes(ring, h, a))
         cand = approx[: max(4 * count, 16)]
@@ -185,17 +239,47 @@ def mode_roots(ring: LinearRing, theta: float, h: float, a: float,
         roots = matrix_polynomial_roots(ring.matrix_polynomial(theta, h, a, method))
         if delayed:
             roots = refine_root(ring, roots, theta, h, a, method)
-    roots = roots[np.isfinite(roots)]
-    roots = _dedupe(roots)
-    res = np.array([residual(ring, r, theta, h, a, method) for r in roots])
-    keep = res < 1e-7  # drops spurious Pade poles and unconverged spectral values
-    roots, res = roots[keep], res[keep]
-    if theta == 0.0 and roots.size:
-        i = int(np.argmin(np.abs(roots)))
-        if abs(roots[i]) < 1e-7:
-            roots, res = np.delete(roots, i), np.delete(res, i)
-    order = np.argsort(-roots.real, kind="stable")
-    return ModeRoots(float(theta), roots[order][:count], res[order][:count])
+    roots = _dedupe(roots[np.isfinite(roots)])  # rightmost first
+    res = np.full(roots.size, np.nan)
+
+    def accepted(i: int) -> bool:  # drops spurious Pade poles and unconverged spectral values
+        if np.isnan(res[i]):
+            res[i] = residual(ring, roots[i], theta, h, a, method)
+        return bool(res[i] < 1e-7)
+
+    skip = -1
+    if theta == 0.0:  # the translation root: the accepted root nearest 0, if within 1e-7
+        near = [i for i in np.argsort(np.abs(roots)) if abs(roots[i]) < 1e-7 and accepted(int(i))]
+        skip = int(near[0]) if near else -1
+    kept: list[int] = []
+    for i in range(roots.size):  # residuals only as far as needed: each costs an SVD
+        if len(kept) == count:
+            break
+        if i != skip and accepted(i):
+            kept.append(i)
+    return ModeRoots(float(theta), roots[kept], res[kept])
+
+
+def _chain_candidates(ring: LinearRing, theta: float, h: float, a: float, method: DelayMethod,
+                      count: int) -> np.ndarray:
+    """Roots of a long cell: the matrix polynomial's eigenvalues (Pade ``[2/2]`` for exact
+    delays), the rightmost ``max(4 count, 16)`` refined by Newton's method through the chain.
+    Where the coefficients are real (``theta = 0`` or ``pi``) the roots come in conjugate pairs:
+    one of each pair is refined."""
+    seed_method = DelayMethod.parse("pade:2") if (method.is_exact and ring.delayed) else method
+    C = ring.matrix_polynomial(theta, h, a, seed_method)
+    seeds = matrix_polynomial_roots(C)
+    seeds = seeds[np.isfinite(seeds)]
+    if not ring.delayed:
+        return cast(np.ndarray, seeds)  # the eigenvalues are the roots
+    real = not np.any(C.imag)
+    if real:
+        seeds = seeds[seeds.imag >= -1e-9 * np.maximum(1.0, np.abs(seeds))]
+    seeds = seeds[np.argsort(-seeds.real)][: max(4 * count, 16)]
+    roots = refine_root(ring, seeds, theta, h, a, method)
+    if real:
+        roots = np.concatenate((roots, np.conj(roots[np.abs(roots.imag) > 1e-9 * np.maximum(1.0, np.abs(roots))])))
+    return roots
 
 
 @dataclass(frozen=True)
@@ -317,7 +401,7 @@ def spectrum(ring: LinearRing, h: float, a: float, modes: ArrayLike, method: Del
     theta = np.atleast_1d(np.asarray(modes, dtype=float))
     if theta.ndim != 1 or not np.all(np.isfinite(theta)):
         raise ValueError("modes must be a 1-D array of finite mode angles")
-    delayed = len(ring.lags) > 1 or ring.reaction_delay > 0
+    delayed = ring.delayed
     if not delayed:
         roots = _undelayed_rightmost(ring, theta, float(h), float(a))
     else:

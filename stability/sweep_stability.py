@@ -13,6 +13,10 @@ optionally ``a`` and a finite ring's ``ring_vehicles``) the task runs
   largest real part of any characteristic root except the translation root, with its frequency
   and mode angle.
 
+With heterogeneous vehicles (``vehicle_spec``: ``--hdv-param``, ``--cav-param``, ``--hdv-base``,
+``--cav-base``, ``--ring``, drawn with ``seed``) both run on the ring the same options give
+``stabmap``, ``a`` being the scanned parameter (``scan``: ``a``, ``cav.a`` or ``hdv.a``).
+
 Both are exactly what direct calls return (each point is computed on its own, so no result
 depends on which other points share its chunk). ``stable`` and the sign of ``growth_rate`` agree
 except within rounding of a boundary, and, on the continuum, where the instability sits between
@@ -37,6 +41,7 @@ from .model_parameters import MODEL_PARAMETERS, PlatoonSweepTask, grid_cells, mo
 from .platoon import PlatoonModel
 from .roots import rightmost_root, ring_modes
 from .sweeps import Grid, Parameter, SweepRun, Variable, run_sweep
+from .vehicles import SCANS, VehicleRing, VehicleSpec
 
 __all__ = ["StabilityTask", "stability_sweep"]
 
@@ -62,6 +67,12 @@ class StabilityTask(PlatoonSweepTask):
         OVF); fixed for a sweep and recorded in its key and attributes.
     growth_rate : bool
         Also compute the rightmost root at the point's ``a`` (the costly part with delays).
+    vehicle_spec : VehicleSpec, optional
+        Heterogeneous vehicles, as the command line gives them; part of the sweep's identity.
+    scan : {"a", "cav.a", "hdv.a"}
+        What ``a`` sets with ``vehicle_spec`` (:meth:`.VehicleRing.sensitivities`).
+    seed : int
+        Seed of the per-vehicle draws.
 
     Sweep parameters (:class:`~stability.sweeps.grid.Grid` names): ``N`` or ``arrangement``,
     ``connection``, ``p``, ``delay``, ``delay_bwd`` (default: equal to ``delay``),
@@ -79,6 +90,9 @@ class StabilityTask(PlatoonSweepTask):
     """
 
     growth_rate: bool = True
+    vehicle_spec: VehicleSpec | None = None
+    scan: str = "a"
+    seed: int = 0
 
     kind: ClassVar[str] = "stability"
     parameters: ClassVar[dict[str, Parameter]] = _PARAMETERS
@@ -87,7 +101,22 @@ class StabilityTask(PlatoonSweepTask):
 
     # -- grid -----------------------------------------------------------------------------------
     def check(self, grid: Grid) -> None:
+        if self.scan not in SCANS:
+            raise ValueError(f"unknown scan {self.scan!r}: expected one of {', '.join(SCANS)}")
+        if self.scan != "a" and self.vehicle_spec is None:
+            raise ValueError(f"--scan {self.scan} needs CAV and HDV classes (--hdv-param, --cav-param, "
+                             "--hdv-base, --cav-base or --ring)")
         cells = grid_cells(grid)
+        if self.vehicle_spec is not None and self.vehicle_spec.ring_file is not None:
+            cells = [self._file_ring().arrangement]
+        if self.vehicle_spec is not None:
+            for cell in cells:
+                ring = self.vehicle_spec.ring(cell, self.seed)
+                if ring is not None:
+                    ring.sensitivities(self.scan, 1.0)  # refuses a scan of a class the ring lacks
+                    if (ring.random or ring.rows is not None) and None in grid.values_of("ring_vehicles"):
+                        raise ValueError("a ring whose vehicles are drawn or given one by one needs a "
+                                         "finite ring (--ring-vehicles M)")
         for spec in grid.values_of("method"):
             DelayMethod.parse(spec)
         a_max = grid.fixed_dict["a_max"]
@@ -109,10 +138,15 @@ class StabilityTask(PlatoonSweepTask):
                                      "OVF is flat, the equilibrium degenerate)")
 
     def identity(self) -> dict[str, Any]:
-        return {**super().identity(), "growth_rate": self.growth_rate}
+        out = {**super().identity(), "growth_rate": self.growth_rate}
+        if self.vehicle_spec is not None:
+            out.update(vehicles=self.vehicle_spec.describe(), scan=self.scan, seed=int(self.seed))
+        return out
 
     def attrs(self, grid: Grid) -> dict[str, Any]:
         out = super().attrs(grid)
+        if self.vehicle_spec is not None:
+            out.update(vehicles=self.vehicle_spec.describe(), scan=self.scan, vehicle_seed=int(self.seed))
         names = {v.name for v in self.variables(grid)}
         if "stable" in names:
             out["stable_definition"] = "a lies in an exact stable interval of (0, a_max] (stability_map)"
@@ -149,26 +183,53 @@ class StabilityTask(PlatoonSweepTask):
         return out
 
     # -- evaluation -----------------------------------------------------------------------------
+    def _file_ring(self) -> VehicleRing:
+        spec = self.vehicle_spec
+        assert spec is not None and spec.ring_file is not None
+        ring: VehicleRing = self.cached(("vehicles", None), lambda: spec.ring(None, self.seed))
+        return ring
+
+    def _vehicles(self, cell: Arrangement) -> VehicleRing | None:
+        spec = self.vehicle_spec
+        if spec is not None and spec.ring_file is not None:
+            return self._file_ring()
+        return None if spec is None else self.cached(("vehicles", cell), lambda: spec.ring(cell, self.seed))
+
+    def cell(self, values: Any) -> Arrangement:
+        """The cell of a point (a ring file's own arrangement when one is given)."""
+        if self.vehicle_spec is not None and self.vehicle_spec.ring_file is not None:
+            return self._file_ring().arrangement
+        return super().cell(values)
+
     def _point(self, pt: dict[str, Any]) -> tuple[PlatoonModel, Arrangement, StabilityPoint]:
         model, cell = self.model(pt), self.cell(pt)
         key = ("map", model_key(pt), cell, pt["h"], pt["ring_vehicles"], pt["a_max"], pt["method"],
                pt["theta_points"])
+        vehicles = self._vehicles(cell)
         # a point differing only in a reuses the intervals
         point = self.cached(key, lambda: stability_map(
             model, cell, delays=[pt["delay"]], delay_bwd=pt["delay_bwd"], headways=[pt["h"]],
             ring_vehicles=pt["ring_vehicles"], a_max=pt["a_max"], method=pt["method"],
-            theta_points=pt["theta_points"]).curves[0].points[0])
+            theta_points=pt["theta_points"], vehicles=vehicles, scan=self.scan).curves[0].points[0])
         return model, cell, point
 
-    def _ring(self, pt: dict[str, Any], model: PlatoonModel, cell: Arrangement) -> LinearRing:
-        return self.cached(("ring", model_key(pt), cell), lambda: LinearRing(model, cell))
+    def _ring(self, pt: dict[str, Any], model: PlatoonModel, cell: Arrangement) -> tuple[LinearRing, int]:
+        """The point's linear ring and its number of cells (a drawn ring is taken whole, as by
+        :func:`~stability.maps.stability_map`)."""
+        M = pt["ring_vehicles"]
+        vehicles = self._vehicles(cell)
+        if vehicles is not None and (vehicles.random or vehicles.rows is not None):
+            vehicles = vehicles.repeated(M // cell.size)
+            cell = vehicles.arrangement
+        ring = self.cached(("ring", model_key(pt), cell), lambda: LinearRing(model, cell, vehicles, self.scan))
+        return ring, (0 if M is None else M // cell.size)
 
     def evaluate(self, grid: Grid, indices: Iterable[int]) -> dict[str, np.ndarray]:
         names = [v.name for v in self.variables(grid)]
         rows: dict[str, list] = {n: [] for n in names}
         for pt in grid.points(indices):
             model, cell, sp = self._point(pt)
-            rows["V_prime"].append(sp.slope)
+            rows["V_prime"].append(np.nan if sp.slope is None else sp.slope)
             if "critical_a" in rows:
                 crit = sp.critical_a
                 rows["critical_a"].append(np.nan if crit is None else crit)
@@ -183,9 +244,9 @@ class StabilityTask(PlatoonSweepTask):
             if "stable" in rows:
                 rows["stable"].append(sp.stable_a.contains(a))
             if "growth_rate" in rows:
-                M = pt["ring_vehicles"]
-                modes = continuum_modes(pt["theta_points"]) if M is None else ring_modes(M // cell.size)
-                rr = rightmost_root(self._ring(pt, model, cell), pt["h"], a, modes, pt["method"])
+                ring, cells = self._ring(pt, model, cell)
+                modes = continuum_modes(pt["theta_points"]) if cells == 0 else ring_modes(cells)
+                rr = rightmost_root(ring, pt["h"], a, modes, pt["method"])
                 rows["growth_rate"].append(rr.growth_rate)
                 rows["frequency"].append(rr.root.imag)
                 rows["theta"].append(rr.theta)
@@ -203,6 +264,7 @@ class StabilityTask(PlatoonSweepTask):
 
 
 def stability_sweep(out=None, *, base: CarFollowingModel | None = None, growth_rate: bool = True,
+                    vehicle_spec: VehicleSpec | None = None, scan: str = "a", seed: int = 0,
                     chunk: int | None = None, workers: int | None = None, scheduler=None,
                     progress=None, on_chunk=None, fresh: bool = False, **params: Any) -> SweepRun:
     """Run a stability sweep: ``params`` are the grid (lists are axes, scalars fixed values).
@@ -220,6 +282,7 @@ def stability_sweep(out=None, *, base: CarFollowingModel | None = None, growth_r
     >>> float(ds["critical_a"].sel(delay=0.0)) < 0.6
     True
     """
-    task = StabilityTask(base=ovm() if base is None else base, growth_rate=growth_rate)
+    task = StabilityTask(base=ovm() if base is None else base, growth_rate=growth_rate,
+                         vehicle_spec=vehicle_spec, scan=scan, seed=seed)
     return run_sweep(task, Grid.of(**params), out, chunk=chunk, workers=workers, scheduler=scheduler,
                      progress=progress, on_chunk=on_chunk, fresh=fresh)

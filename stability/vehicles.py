@@ -17,6 +17,9 @@ law's parameters; both the stability engine (:class:`~stability.linear.LinearRin
   line where none exists.
 * :meth:`VehicleRing.sensitivities`: what a stability map scans (:data:`SCANS`): every vehicle's
   ``a`` in proportion (``"a"``), the CAVs' with the HDVs held (``"cav.a"``), or the converse.
+* :meth:`VehicleRing.delays`: each vehicle's own delays (:data:`DELAYS`): its reaction time
+  ``reaction_delay`` and, for a CAV platoon leader, the delays ``delay`` and ``delay_bwd`` of its
+  links to the platoon ahead and behind; unset values are the model's.
 
 Examples
 --------
@@ -51,11 +54,17 @@ if TYPE_CHECKING:
     from .equilibrium import Equilibrium
     from .platoon import PlatoonModel
 
-__all__ = ["SCANS", "Distribution", "parse_value", "VehicleClass", "VehicleRing", "load_ring",
-           "parse_class_params", "vehicle_ring"]
+__all__ = ["SCANS", "DELAYS", "Distribution", "parse_value", "VehicleClass", "VehicleRing", "load_ring",
+           "parse_class_params", "vehicle_ring", "vehicle_values", "VehicleSpec"]
 
 #: What a stability map of a heterogeneous ring scans (see :meth:`VehicleRing.sensitivities`).
 SCANS = ("a", "cav.a", "hdv.a")
+
+#: Per-vehicle delays, s, besides the base law's parameters: a leader's forward and backward
+#: communication delays (the links to the platoons ahead and behind; CAVs only) and the reaction
+#: time. Unset, they are the model's (``--delay``, ``--delay-bwd``, ``--reaction-delay``).
+DELAYS = ("delay", "delay_bwd", "reaction_delay")
+_LINK_DELAYS = DELAYS[:2]
 
 #: Admissible values of parameters the toolkit knows (open lower bounds): a draw outside is redrawn.
 _POSITIVE = {"a", "h_s", "h_f", "v_f", "v0", "T", "s0", "b", "delta"}
@@ -219,6 +228,8 @@ class VehicleClass:
         Parameters of the law (e.g. ``lambda_dv``, the OVF's ``h_s``, ``h_f``, ``v_f``, the IDM's
         ``T``) and the sensitivity ``a`` (default 0.6, the paper's); a distribution is drawn per
         vehicle.
+        The vehicles' own delays (:data:`DELAYS`, s) may be set here too: ``reaction_delay``
+        for either class, the link delays ``delay`` and ``delay_bwd`` for CAVs.
     base_params : tuple of str
         ``NAME=VALUE`` items every vehicle of the class shares (``--base-param``).
     ovf : (h_s, h_f, v_f), optional
@@ -232,13 +243,16 @@ class VehicleClass:
 
     def __post_init__(self) -> None:
         allowed = _law_parameters(self.base)
-        unknown = sorted(set(self.values) - {"a", *allowed})
+        unknown = sorted(set(self.values) - {"a", *allowed, *DELAYS})
         if unknown:
             raise ValueError(f"base law {self.base!r} has no parameter {', '.join(unknown)} "
-                             f"(its parameters: a, {', '.join(allowed) or 'none'})")
+                             f"(its parameters: a, {', '.join(allowed) or 'none'}; and the delays "
+                             f"{', '.join(DELAYS)})")
         for k, v in self.values.items():
             if k in _POSITIVE and isinstance(v, float) and not v > 0:
                 raise ValueError(f"parameter {k} must be > 0, got {v:g}")
+            if k in DELAYS and isinstance(v, float) and not v >= 0:
+                raise ValueError(f"{k} must be >= 0 s, got {v:g}")
 
     @property
     def random(self) -> bool:
@@ -283,6 +297,10 @@ class VehicleRing:
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        links = sorted(set(self.hdv.values) & set(_LINK_DELAYS))
+        if links:
+            raise ValueError(f"HDVs have no communication link: {links[0]} is a CAV parameter "
+                             f"(an HDV may set reaction_delay)")
         if self.rows is not None:
             if len(self.rows) != self.arrangement.size:
                 raise ValueError(f"{len(self.rows)} vehicle rows for an arrangement of "
@@ -290,6 +308,10 @@ class VehicleRing:
             cls = self.classes[::-1]
             for i, row in enumerate(self.rows):  # validated against the vehicle's class
                 VehicleClass(self.hdv.base if cls[i] == "hdv" else self.cav.base, row)
+                links = sorted(set(row) & set(_LINK_DELAYS))
+                if cls[i] == "hdv" and links:
+                    raise ValueError(f"vehicle {i + 1} is an HDV: it has no communication link "
+                                     f"({links[0]} is a CAV parameter)")
 
     @property
     def size(self) -> int:
@@ -312,8 +334,9 @@ class VehicleRing:
                                                           for r in rows for v in r.values())
 
     @cached_property
-    def _resolved(self) -> tuple[tuple[CarFollowingModel, ...], np.ndarray, np.ndarray]:
-        """The distinct laws, each vehicle's law index and each vehicle's sensitivity (rear to front)."""
+    def _resolved(self) -> tuple[tuple[CarFollowingModel, ...], np.ndarray, np.ndarray, np.ndarray]:
+        """The distinct laws, each vehicle's law index, sensitivity and own delays (``nan``:
+        unset), rear to front."""
         from .options import default
 
         rng = np.random.default_rng(int(self.seed))
@@ -344,17 +367,20 @@ class VehicleRing:
         laws: dict[tuple[Any, ...], int] = {}
         law_of = np.empty(n, dtype=int)
         sens = np.empty(n)
+        delays = np.full((n, len(DELAYS)), np.nan)
         objects: list[CarFollowingModel] = []
         for i, c in enumerate(cls):
             klass = self.cav if c == "cav" else self.hdv
             vals = dict(drawn[i])
             sens[i] = vals.pop("a", default("a"))
+            for j, name in enumerate(DELAYS):
+                delays[i, j] = vals.pop(name, np.nan)
             key = (klass.base, tuple(sorted(vals.items())), klass.base_params, klass.ovf)
             if key not in laws:
                 laws[key] = len(objects)
                 objects.append(_law(*key))
             law_of[i] = laws[key]
-        return tuple(objects), law_of, sens
+        return tuple(objects), law_of, sens, delays
 
     @property
     def laws(self) -> tuple[CarFollowingModel, ...]:
@@ -370,6 +396,41 @@ class VehicleRing:
     def given_a(self) -> np.ndarray:
         """Each vehicle's own sensitivity ``a`` (1/s), rear to front."""
         return self._resolved[2]
+
+    @property
+    def own_delays(self) -> bool:
+        """Whether some vehicle sets one of its delays (:data:`DELAYS`)."""
+        return bool(np.isfinite(self._resolved[3]).any())
+
+    def delays(self, model: PlatoonModel) -> np.ndarray:
+        """Each vehicle's delays ``(delay, delay_bwd, reaction_delay)``, s, shape ``(n, 3)``,
+        rear to front: its own where set, else the model's (``tau_f``, ``tau_b``, ``tau_r``).
+
+        A leader's ``delay`` and ``delay_bwd`` are those of its links to the platoons ahead and
+        behind; other vehicles' link delays are never read.
+        """
+        own = self._resolved[3]
+        defaults = np.array([model.tau_f, model.tau_b, float(model.reaction_delay)])
+        out = np.where(np.isfinite(own), own, defaults[None, :])
+        # a vehicle that sets its forward delay only: the backward one follows, as for the model
+        fwd_only = np.isfinite(own[:, 0]) & ~np.isfinite(own[:, 1]) & (model.delay_bwd is None)
+        out[fwd_only, 1] = own[fwd_only, 0]
+        return out
+
+    def uniform_delays(self, model: PlatoonModel) -> dict[str, float] | None:
+        """The delays as model fields (``delay``, ``delay_bwd``, ``reaction_delay``) where every
+        vehicle that reads them has the same ones (links: the CAVs; reaction: all), else ``None``."""
+        d = self.delays(model)
+        cav = self.classes == "cav"
+        out: dict[str, float] = {}
+        for j, name in enumerate(DELAYS):
+            col = d[cav, j] if j < 2 else d[:, j]
+            if col.size == 0:
+                col = np.array([[model.tau_f, model.tau_b][j]])
+            if not np.all(col == col[0]):
+                return None
+            out[name] = float(col[0])
+        return out
 
     def is_uniform(self, scan: str = "a") -> bool:
         """Whether every vehicle has the same law and, under ``scan``, the same sensitivity."""
@@ -425,6 +486,18 @@ class VehicleRing:
         return _equilibrium(self, model, float(h))
 
 
+def vehicle_values(model: PlatoonModel, ring: VehicleRing | None, n: int | None = None) -> list[dict[Any, float]]:
+    """The values of the model's symbols (``p``, ``tau_f``, ``tau_b``, ``tau_r``) for every vehicle
+    of the cell, rear to front: :attr:`.PlatoonModel.values` with each vehicle's own delays
+    (:meth:`VehicleRing.delays`). Without a ring, the model's for each of ``n`` vehicles."""
+    from .symbols import tau_b, tau_f, tau_r
+
+    base = model.values
+    if ring is None or not ring.own_delays:
+        return [base] * (ring.size if ring is not None else int(n or 0))
+    return [{**base, tau_f: float(d[0]), tau_b: float(d[1]), tau_r: float(d[2])} for d in ring.delays(model)]
+
+
 def _equilibrium(ring: VehicleRing, model: PlatoonModel, h: float) -> Equilibrium:
     import scipy.sparse as sps
     from scipy.sparse.linalg import spsolve
@@ -435,7 +508,7 @@ def _equilibrium(ring: VehicleRing, model: PlatoonModel, h: float) -> Equilibriu
         raise ValueError(f"mean headway must be a positive number in m, got {h}")
     laws = model.laws(ring.arrangement)
     n = ring.size
-    vals = model.values
+    vals = vehicle_values(model, ring)
     remote = model.delay_target == "remote"
     # every term point: vehicle, weight, the gaps it spans, its delay shift
     q_of: list[int] = []
@@ -450,9 +523,9 @@ def _equilibrium(ring: VehicleRing, model: PlatoonModel, h: float) -> Equilibriu
             idx = np.arange(q, q + r) if r > 0 else np.arange(q + r, q)
             k = len(q_of)
             q_of.append(q)
-            w_of.append(float(t.weight.subs(vals)))
+            w_of.append(float(t.weight.subs(vals[q])))
             g_of.append(t.gaps)
-            shift_of.append(np.sign(r) * float(t.delay.subs(vals)) if remote else 0.0)
+            shift_of.append(np.sign(r) * float(t.delay.subs(vals[q])) if remote else 0.0)
             span_rows.extend([k] * idx.size)
             span_cols.extend((idx % n).tolist())
     q_arr, w_arr, g_arr = np.array(q_of), np.array(w_of), np.array(g_of, dtype=float)
@@ -634,13 +707,13 @@ def load_ring(path: str | Path, hdv: VehicleClass | None = None, cav: VehicleCla
 def _ring_from_rows(rows: list[dict[str, Any]], hdv: VehicleClass, cav: VehicleClass, seed: int,
                     arrangement: Any, where: str) -> VehicleRing:
     classes, pids, values = [], [], []
-    known = {"a", *_law_parameters(hdv.base), *_law_parameters(cav.base)}
+    known = {"a", *_law_parameters(hdv.base), *_law_parameters(cav.base), *DELAYS}
     for k, row in enumerate(rows, start=1):
         cls = str(row.get("class", "")).strip().lower()
         if cls not in ("hdv", "cav"):
             raise ValueError(f"vehicle {k}: class must be 'hdv' or 'cav', got {row.get('class')!r}")
         law = (hdv if cls == "hdv" else cav).base
-        allowed = {"a", *_law_parameters(law)}
+        allowed = {"a", *_law_parameters(law), *(DELAYS if cls == "cav" else ("reaction_delay",))}
         vals: dict[str, float | Distribution] = {}
         for key, val in row.items():
             if key in _ROW_KEYS:
@@ -700,3 +773,51 @@ def vehicle_ring(arrangement: Arrangement | None, base: str = "ovm", base_params
     if not (hdv_params or cav_params or hdv_base or cav_base) or arrangement is None:
         return None
     return VehicleRing(arrangement, hdv, cav, seed)
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """Heterogeneous vehicles as the command line gives them (:func:`vehicle_ring`), for sweeps
+    (``platoon-sweep``): the items, kept as text, so that each point builds its own ring.
+
+    Parameters
+    ----------
+    base : str
+        ``--base`` (each class's law unless ``hdv_base``/``cav_base``).
+    base_params : tuple of str
+        ``--base-param`` items.
+    ovf : (h_s, h_f, v_f), optional
+        ``--ovf``.
+    hdv_params, cav_params : tuple of str
+        ``--hdv-param`` and ``--cav-param`` items (a value may be a distribution).
+    hdv_base, cav_base : str, optional
+    ring_file : str, optional
+        ``--ring``: a ring file (it gives the arrangement).
+    """
+
+    base: str = "ovm"
+    base_params: tuple[str, ...] = ()
+    ovf: tuple[float, float, float] | None = None
+    hdv_params: tuple[str, ...] = ()
+    cav_params: tuple[str, ...] = ()
+    hdv_base: str | None = None
+    cav_base: str | None = None
+    ring_file: str | None = None
+
+    @property
+    def given(self) -> bool:
+        """Whether any heterogeneous option is set."""
+        return bool(self.hdv_params or self.cav_params or self.hdv_base or self.cav_base or self.ring_file)
+
+    def describe(self) -> str:
+        """One line (the sweep's identity and attributes)."""
+        parts = [f"{k}={v}" for k, v in (("hdv_params", self.hdv_params), ("cav_params", self.cav_params),
+                                         ("hdv_base", self.hdv_base), ("cav_base", self.cav_base),
+                                         ("ring", self.ring_file)) if v]
+        return "; ".join(parts)
+
+    def ring(self, cell: Arrangement | None, seed: int = 0) -> VehicleRing | None:
+        """The ring of one point (``None``: no heterogeneous option given); a ring file gives
+        its own arrangement (``cell`` is then not read)."""
+        return vehicle_ring(cell, self.base, self.base_params, self.ovf, self.hdv_params, self.cav_params,
+                            self.hdv_base, self.cav_base, self.ring_file, int(seed))

@@ -211,18 +211,26 @@ class RingDDE:
         if self.M % n:
             raise ValueError(f"M={self.M} is not a multiple of the cell size {n}")
         p = m.p if m.connection == "twoway" else 0.0
-        cell = platoon_terms(m.connection, self.arrangement, p, m.tau_f, m.tau_b)
-        tau_r = float(m.reaction_delay)
-        rows = [(c * n + q, w, off, lag + tau_r)
-                for c in range(self.M // n) for q, terms in enumerate(cell) for w, off, lag in terms]
-        self.lags = sorted({0.0, tau_r} | {r[3] for r in rows})
+        # the cell's terms with the links marked, then each vehicle's own delays put in
+        cell = platoon_terms(m.connection, self.arrangement, p, "fwd", "bwd")
+        own = (self.vehicles.delays(m) if self.vehicles is not None
+               else np.tile([m.tau_f, m.tau_b, float(m.reaction_delay)], (self.M, 1)))
+        link = {0.0: None, "fwd": 0, "bwd": 1}
+        rows = []
+        for c in range(self.M // n):
+            for q, terms in enumerate(cell):
+                i = c * n + q
+                for w, off, mark in terms:
+                    lag = 0.0 if link[mark] is None else own[i, link[mark]]
+                    rows.append((i, w, off, lag + own[i, 2]))
+        self.lags = sorted({0.0} | set(own[:, 2].tolist()) | {r[3] for r in rows})
         veh, w, off, lag = (np.array(x) for x in zip(*rows))
         self._veh, self._w, self._gaps = veh, w.astype(float), np.abs(off)
         self._tgt = (veh + off) % self.M
         self._sign = np.sign(off).astype(float)
         self._wrap = self.M * self.h * np.floor_divide(veh + off, self.M)  # ring length crossings
         self._lag_index = np.searchsorted(self.lags, lag)
-        self._own_lag = self.lags.index(tau_r)
+        self._own_lag = np.searchsorted(self.lags, own[veh, 2])  # the own speed, at t - tau_r
         self._f = _complex_law(m.base)
         self._gaps0 = None
         if self.vehicles is not None:

@@ -78,6 +78,82 @@ def test_chain_determinant_equals_the_full_unreduced_system(seed):
         assert abs(np.exp(got - logabs) / sign - 1) < 1e-10
 
 
+def _own_delays(arr: Arrangement, rng: np.random.Generator) -> VehicleRing:
+    """A heterogeneous ring whose vehicles have their own delays: drawn link delays of the CAV
+    leaders, drawn reaction times of the HDVs, one reaction time of the CAVs."""
+    return VehicleRing(arr, hdv=VehicleClass(values={"a": parse_value("U(0.4,1.2)"),
+                                                     "reaction_delay": parse_value("U(0.0,0.5)")}),
+                       cav=VehicleClass("fvdm", {"a": float(rng.uniform(0.3, 2.0)), "lambda_dv": 0.3,
+                                                 "delay": parse_value("U(0.1,0.9)"),
+                                                 "delay_bwd": parse_value("LN(-1,0.5)"),
+                                                 "reaction_delay": float(rng.uniform(0, 0.3))}),
+                       seed=int(rng.integers(1000)))
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_chain_determinant_with_each_vehicles_own_delays(seed):
+    """Per-link communication delays and per-vehicle reaction times: the chain against the full
+    unreduced system, whose rows the reference builds from each vehicle's own delays."""
+    rng = np.random.default_rng(100 + seed)
+    arr = _random_ring(rng, int(rng.integers(10, 121)))
+    model = PlatoonModel(["none", "front", "twoway"][seed % 3], p=float(rng.uniform(0, 1)))
+    vehicles = _own_delays(arr, rng)
+    ring = LinearRing(model, arr, vehicles)
+    assert ring.uniform_reaction == ("hdv" not in vehicles.classes)  # drawn HDV reaction times
+    assert (len(ring.lags) > 2) == (model.connection != "none")
+    h, a = float(rng.uniform(12, 30)), float(rng.uniform(0.2, 3.0))
+    ref = RingDDE(model, arr, arr.size, h, vehicles)
+    pv = ring.partial_values(h, a)
+    for lam in rng.normal(size=2) * 0.5 + 1j * rng.normal(size=2) * 2:
+        sign, logabs = _full_characteristic(ref, complex(lam), a)
+        got = complex(ring.log_characteristic(np.array([lam]), 0.0, "exact", pv)[0])
+        dense = np.linalg.slogdet(ring.mode_matrix(np.array([lam]), 0.0, h, a))
+        assert abs(np.exp(got - logabs) / sign - 1) < 1e-10
+        assert abs(np.exp(dense[1][0] - logabs) * dense[0][0] / sign - 1) < 1e-10
+
+
+def test_own_delays_pade_polynomial_and_delay_system():
+    """The other delay treatments of per-vehicle delays: the Pade matrix polynomial is
+    ``Q(lambda) P(lambda)`` with ``Q`` the product of one Pade denominator per distinct link delay
+    and per distinct reaction time, and the exact delay system's characteristic matrix has the
+    determinant of the exact mode matrix."""
+    from stability.delays import DelayMethod
+
+    rng = np.random.default_rng(5)
+    arr = parse_arrangement("3,2,1,4,1c,1")
+    ring = LinearRing(PlatoonModel("twoway"), arr, _own_delays(arr, rng))
+    assert len(ring.lags) > 2 and not ring.uniform_reaction
+    pade = DelayMethod.parse("pade:2")
+    C = ring.matrix_polynomial(0.7, 22.0, 0.9, pade)
+    lam = np.array([0.3 + 0.8j, -0.2 + 1.7j, 1.1 - 0.4j])
+    delays = [x for x in ring.lags if x] + [x for x in np.unique(ring.reaction_delays) if x]
+    Q = np.prod([np.polyval(pade.polynomials(d)[1], lam) for d in delays], axis=0)
+    got = np.polynomial.polynomial.polyval(lam, C)  # shape (n, n, points)
+    want = Q[None, None, :] * np.moveaxis(ring.mode_matrix(lam, 0.7, 22.0, 0.9, pade), 0, -1)
+    assert np.allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    sys = ring.delay_system(0.7, 22.0, 0.9)
+    # det(lam I_2n - B(lam)) = det(lam^2 I - ...) for the first-order form u = (xi, xi')
+    exact = np.linalg.det(ring.mode_matrix(lam, 0.7, 22.0, 0.9))
+    assert np.allclose(np.linalg.det(sys.characteristic_matrix(lam)), exact, rtol=1e-10)
+
+
+def test_own_delays_intervals_against_collocation():
+    """Stable intervals of a ring with per-link delays and per-vehicle reaction times against
+    a Chebyshev collocation of the whole ring (tests/reference.py)."""
+    arr = parse_arrangement("3,1,2,1,1")
+    vehicles = VehicleRing(arr, hdv=VehicleClass(values={"a": 0.6, "reaction_delay": parse_value("U(0.1,0.3)")}),
+                           cav=VehicleClass(values={"a": 1.0, "delay": parse_value("U(0.2,0.6)"),
+                                                    "reaction_delay": 0.1}), seed=4)
+    model = PlatoonModel("twoway")
+    sm = stability_map(model, arr, headways=[22.0], ring_vehicles=arr.size, vehicles=vehicles)
+    pt = sm.curves[0].points[0]
+    ref = reference_stable_set(model, arr, arr.size, 22.0, 5.0, nodes=16, vehicles=vehicles)
+    assert pt.certified and len(list(pt.stable_a)) == len(ref.intervals) >= 1
+    for (lo, hi), (rlo, rhi) in zip(pt.stable_a, ref.intervals):
+        assert lo == pytest.approx(rlo, rel=1e-7)
+        assert (hi is None) == (rhi is None) and (hi is None or hi == pytest.approx(rhi, rel=1e-7))
+
+
 @pytest.mark.parametrize("target", ["headway", "remote"])
 def test_chain_equals_dense_mode_matrix_at_every_angle(target):
     """Remote delays (no reference ring for them) and complex mode angles: the engine's dense

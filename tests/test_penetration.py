@@ -11,21 +11,18 @@ import sys
 import numpy as np
 import pytest
 
-from reference import FullSystem, ovm_ring_critical, stable_intervals_full
+from reference import FullSystem, SpectralReference, ovm_ring_critical, stable_intervals_full
 from stability import PlatoonModel
 from stability.arrangement import Arrangement, Platoon, parse_arrangement
-from stability.linear import LinearRing
 from stability.penetration import (
     analyse_ring,
     canonical_rotation,
-    growth_rate,
     optimize_placement,
     parse_sizes,
     penetration_study,
     sample_arrangement,
     wilson_interval,
 )
-from stability.roots import rightmost_root, ring_modes
 
 H = 22.0
 SLOPE = math.pi / 3  # V'(22) of the paper's cosine OVF
@@ -94,12 +91,15 @@ def test_homogeneous_shares_match_the_closed_form():
     assert r.stable == 0 and r.stable_fraction == 0.0  # 2.0 < 2 V' cos^2(pi/30) = 2.072
 
 
-def test_growth_rate_against_spectral_rightmost_root_with_delay():
+def test_growth_rate_against_the_collocated_whole_ring():
+    """The growth rate of analyse_ring (rightmost_root) against the rightmost eigenvalue of a
+    Chebyshev collocation of the whole nonlinear ring's linearization (tests/reference.py)."""
     model = PlatoonModel("twoway", delay=0.5)
-    ring = LinearRing(model, parse_arrangement("3,1,1,2,1,1,1"))
+    arr = parse_arrangement("3,2,1,1,2,1")  # the platoons of 3 and 2 are linked
     for a in (0.6, 1.5):
-        ref = rightmost_root(ring, H, a, ring_modes(1)).growth_rate
-        assert growth_rate(ring, H, a) == pytest.approx(ref, abs=1e-8)
+        ref, _ = SpectralReference(model, arr, arr.size, H, nodes=24).growth_rate(a)
+        got = analyse_ring(model, arr, H, a, critical_a=False).growth_rate
+        assert got == pytest.approx(ref, abs=1e-8)
 
 
 def test_sampling_is_reproducible_and_has_the_right_composition():

@@ -60,3 +60,47 @@ def test_no_delay_roots_equal_companion_eigenvalues():
 def test_ring_modes_validation():
     with pytest.raises(ValueError, match="integer >= 1"):
         ring_modes(0)
+
+
+_LONG = [  # (cell, connection, delay, heterogeneous with own delays)
+    ("4x30", "twoway", 0.5, False),
+    ("6x15,1x30", "none", 0.0, False),
+    ("3,1,2,1,4,1,1c,1x3", "front", 0.8, True),
+    ("2x4,1x3,5,1", "twoway", 0.3, True),
+]
+
+
+@pytest.mark.parametrize("cell,conn,delay,own", _LONG, ids=[c[0] for c in _LONG])
+def test_long_cells_through_the_chain(cell, conn, delay, own):
+    """Roots of long cells (Pade-seeded Newton on the chain determinant): residuals, the
+    argument-principle count in a box (a second root finder), and the rightmost root against
+    the whole ring's own linearization (dense eigenvalues, or a Chebyshev collocation)."""
+    from reference import DenseReference, SpectralReference
+    from stability.vehicles import VehicleClass, VehicleRing, parse_value
+
+    arr = parse_arrangement(cell)
+    model = PlatoonModel(conn, delay=delay)
+    vehicles = None
+    if own:
+        vehicles = VehicleRing(arr, hdv=VehicleClass(values={"a": parse_value("U(0.5,0.9)"),
+                                                         "reaction_delay": parse_value("U(0.1,0.3)")}),
+                               cav=VehicleClass("fvdm", {"a": 1.2, "lambda_dv": 0.2,
+                                                         "delay": parse_value("U(0.3,0.9)")}),
+                               seed=2)
+    ring = LinearRing(model, arr, vehicles)
+    assert ring.prefers_chain
+    h, a = 22.0, 0.9
+    r = mode_roots(ring, 0.0, h, a, count=16)
+    assert r.roots.size == 16 and np.all(r.residuals <= 1e-10)
+    # the box's left edge in the widest gap between the real parts of the 16 rightmost roots:
+    # count the roots right of it independently
+    re = r.roots.real
+    k = int(np.argmax(-np.diff(re)[4:])) + 4
+    box = (0.5 * (re[k] + re[k + 1]), 0.6, -3.0, 3.0)
+    inside = np.sum((re > box[0]) & (np.abs(r.roots.imag) < 3.0))
+    f = lambda z: ring.characteristic(z, 0.0, h, a) / z  # the translation root deflated
+    assert count_roots(f, *box) == inside
+    ref = (DenseReference(model, arr, arr.size, h, vehicles) if not ring.delayed
+           else SpectralReference(model, arr, arr.size, h, nodes=12, vehicles=vehicles))
+    want, _ = ref.growth_rate(a)
+    assert rightmost_root(ring, h, a, [0.0]).growth_rate == pytest.approx(want, abs=1e-7)

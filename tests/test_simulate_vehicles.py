@@ -15,7 +15,7 @@ import json
 import numpy as np
 import pytest
 
-from simulate import Perturbation, RingConfig, simulate
+from simulate import DelayNoise, Perturbation, RingConfig, simulate
 from simulate.cli import build_parser as ringsim_parser, config_from_args
 from simulate.crossval import growth_rate_comparison, heterogeneous_cases, ring_file_case_ring
 from stability import Arrangement, PlatoonModel, parse_arrangement
@@ -83,6 +83,16 @@ def test_compiled_and_python_kernels_agree():
     a, b = simulate(cfg), simulate(cfg, backend="python")
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
     assert a.metrics.braking_events == b.metrics.braking_events
+    # every link and driver with its own delay (and a noisy link delay on top)
+    own = VehicleRing(parse_arrangement("3,2,1,1"),
+                      hdv=VehicleClass(values={"reaction_delay": parse_value("U(0.1,0.5)")}),
+                      cav=VehicleClass("fvdm", {"delay": parse_value("U(0.2,0.6)"), "reaction_delay": 0.15}), seed=3)
+    cfg = RingConfig(PlatoonModel("twoway"), own.arrangement, vehicles=14, L=308.0, T=20.0, vehicle_ring=own,
+                     delay_noise=DelayNoise("uniform", 0.1))
+    d = own.delays(cfg.model)
+    assert cfg.max_lag == pytest.approx(d[:, :2].max() + d[:, 2].max() + 0.1, rel=1e-15)
+    a, b = simulate(cfg), simulate(cfg, backend="python")
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
 
 
 def test_drawn_values_follow_the_seed_and_the_cell_repeats():
@@ -102,7 +112,7 @@ def test_heterogeneous_crossval_subset_agrees():
     table = growth_rate_comparison(heterogeneous_cases(40, quick=True))
     bad = [(r.name, r.predicted.real, r.measured) for r in table.rows if not r.agrees]
     assert not bad
-    assert len(table.rows) == 3
+    assert len(table.rows) == 4
     assert any(r.predicted.real > 0 for r in table.rows)
 
 

@@ -73,6 +73,31 @@ def test_a_class_refuses_a_parameter_its_law_lacks():
     assert "lambda_dv" in VehicleClass("fvdm", {"lambda_dv": 0.2}).describe()
 
 
+def test_each_vehicles_own_delays():
+    """Reaction times for either class, link delays for CAVs only; unset values are the model's,
+    and a ring whose delays are all equal is analysed as the model with those delays."""
+    arr = parse_arrangement("3,1,2")
+    ring = VehicleRing(arr, hdv=VehicleClass(values={"reaction_delay": 0.4}),
+                       cav=VehicleClass(values={"delay": parse_value("U(0.1,0.3)")}), seed=1)
+    d = ring.delays(PlatoonModel("twoway", delay=0.9, reaction_delay=0.1))
+    assert d.shape == (6, 3) and ring.own_delays
+    assert np.all(d[:2, 0] > 0.1) and np.all(d[:2, 0] < 0.3) and np.all(d[2, :2] == 0.9)  # the HDV: the model's
+    assert np.array_equal(d[:, 1], d[:, 0])  # the backward delay follows the vehicle's forward one
+    assert d[:, 2].tolist() == [0.1, 0.1, 0.4, 0.1, 0.1, 0.1]
+    with pytest.raises(ValueError, match="HDVs have no communication link: delay is a CAV parameter"):
+        VehicleRing(arr, hdv=VehicleClass(values={"delay": 0.2}))
+    with pytest.raises(ValueError, match="reaction_delay must be >= 0 s, got -0.1"):
+        VehicleClass(values={"reaction_delay": -0.1})
+    same = VehicleRing(arr, hdv=VehicleClass(values={"reaction_delay": 0.3}),
+                       cav=VehicleClass(values={"reaction_delay": 0.3, "delay": 0.5}))
+    model = PlatoonModel("twoway")
+    assert same.uniform_delays(model) == {"delay": 0.5, "delay_bwd": 0.5, "reaction_delay": 0.3}
+    a = stability_map(model, arr, headways=[22.0], ring_vehicles=12, vehicles=same).curves[0].points[0]
+    b = stability_map(PlatoonModel("twoway", delay=0.5, reaction_delay=0.3), arr, headways=[22.0],
+                      ring_vehicles=12).curves[0].points[0]
+    assert LinearRing(model, arr, same).common_point and a.stable_a == b.stable_a
+
+
 def test_scans_set_the_sensitivities():
     ring = VehicleRing(parse_arrangement("2,1,1"), hdv=VehicleClass(values={"a": 0.5}),
                        cav=VehicleClass(values={"a": 1.5}))
@@ -142,6 +167,12 @@ def test_ring_files(tmp_path):
         csv.write_text(text)
         with pytest.raises(ValueError, match=match):
             load_ring(csv, cav=VehicleClass("fvdm"))
+    csv.write_text("class,platoon,delay,reaction_delay\ncav,1,0.3,0.1\ncav,1,,\nhdv,,,0.5\ncav,2,0.7,\nhdv,,,\n")
+    d = load_ring(csv).delays(PlatoonModel("twoway", delay=0.2))
+    assert d[::-1].tolist() == [[0.3, 0.3, 0.1], [0.2, 0.2, 0.0], [0.2, 0.2, 0.5], [0.7, 0.7, 0.0], [0.2, 0.2, 0.0]]
+    csv.write_text("class,delay\nhdv,0.3\n")
+    with pytest.raises(ValueError, match="has no parameter 'delay'"):
+        load_ring(csv)
     csv.write_text("class\nhdv\nhdv\nhdv\n")
     with pytest.raises(ValueError, match="has 3 vehicles, expected 4"):
         load_ring(csv, vehicles=4)
@@ -185,3 +216,35 @@ def test_stabmap_json_of_a_heterogeneous_ring(tmp_path):
     d = json.loads(out.stdout)
     assert d["scan"] == "cav.a" and d["vehicles"]["count"] == 15 and d["vehicles"]["seed"] == 2
     assert d["vehicles"]["cav"].startswith("fvdm") and d["curves"][0]["points"][0]["theorem"] is None
+
+
+def test_stability_sweep_of_a_heterogeneous_ring_equals_direct_calls(tmp_path):
+    """``platoon-sweep stability`` with class options: each point is stabmap's ring (drawn with
+    --seed, taken whole) and rightmost_root on it."""
+    import xarray as xr
+
+    from simulate.sweep_cli import main as sweep_main
+    from stability.roots import rightmost_root
+    from stability.vehicles import vehicle_ring
+
+    out = tmp_path / "s.nc"
+    args = ["stability", "--model", "twoway", "--arrangement", "3,2,1,1", "--delay", "0,0.5", "--h", "22",
+            "--a", "0.8", "--ring-vehicles", "14", "--hdv-param", "a=U(0.5,0.7)", "--cav-param",
+            "delay=U(0.2,0.6)", "--scan", "cav.a", "--seed", "3", "--workers", "1", "--out", str(out), "--quiet"]
+    assert sweep_main(args) == 0
+    ds = xr.open_dataset(out)
+    assert ds.attrs["scan"] == "cav.a" and "delay=U(0.2,0.6)" in ds.attrs["vehicles"]
+    ring = vehicle_ring(parse_arrangement("3,2,1,1"), hdv_params=["a=U(0.5,0.7)"], cav_params=["delay=U(0.2,0.6)"],
+                        seed=3).repeated(2)
+    for d in (0.0, 0.5):
+        model = PlatoonModel("twoway", delay=d)
+        pt = stability_map(model, ring.arrangement, headways=[22.0], ring_vehicles=14, vehicles=ring,
+                           scan="cav.a").curves[0].points[0]
+        got = ds.sel(delay=d)
+        assert float(got["critical_a"]) == pt.critical_a and bool(got["stable"]) == pt.stable_a.contains(0.8)
+        rr = rightmost_root(LinearRing(model, ring.arrangement, ring, "cav.a"), 22.0, 0.8, [0.0])
+        assert float(got["growth_rate"]) == rr.growth_rate
+        assert (rr.growth_rate < 0) == bool(got["stable"])
+    # a ring file replaces --N/--arrangement; a class scan needs classes
+    assert sweep_main(["stability", "--ring", "x.csv", "--N", "4", "--h", "22", "--out", str(out)]) == 2
+    assert sweep_main(["stability", "--scan", "cav.a", "--h", "22", "--out", str(out)]) == 2
