@@ -53,7 +53,16 @@ from numba import njit, prange
 if TYPE_CHECKING:
     from .platoon import VehicleLaw
 
-__all__ = ["ChainDeterminant"]
+__all__ = ["ChainDeterminant", "common_scale"]
+
+
+def common_scale(log_values: np.ndarray) -> np.ndarray:
+    """The largest finite real part of ``log_values`` along the first axis (0 where none is
+    finite): a scale on which ``exp(log_values - scale)`` neither overflows nor turns an exact
+    zero (``-inf``) into ``nan``, for finite differences of ``det P``."""
+    re = np.where(np.isfinite(log_values.real), log_values.real, -np.inf)
+    top = re.max(axis=0)
+    return np.where(np.isfinite(top), top, 0.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,7 +155,8 @@ class ChainDeterminant:
 
     def evaluate(self, lam: np.ndarray, row_of: np.ndarray, coefficient: np.ndarray, slot: np.ndarray,
                  lag: np.ndarray, order: np.ndarray, delay: np.ndarray, reaction: np.ndarray,
-                 sigma: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 sigma: np.ndarray | None = None,
+                 deflate: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``log det P`` at points ``lam``, with the phases of its factors.
 
         ``det P = (-1)^(U+1) prod_f s_f prod_p u_p (mu_1 - 1)(mu_2 - 1)``: the free followers'
@@ -176,15 +186,18 @@ class ChainDeterminant:
             The reaction-time factor at every point.
         sigma : ndarray, shape (N,), optional
             Where a polynomial ``coefficient`` is evaluated, per point.
+        deflate : bool
+            ``log(det P / lambda)`` instead (the translation root of mode 0 removed), with
+            ``arg(1 / lambda)`` as one more phase.
 
         Returns
         -------
         log_det : ndarray of complex, shape (N,)
             ``log det P`` (real part ``-inf`` at a zero).
-        phases : ndarray, shape (N, factor_count)
+        phases : ndarray, shape (N, factor_count + deflate)
             ``arg s_i`` of every vehicle's diagonal entry, ``arg u_p``, ``arg w_p``,
             ``arg kappa_p``, then ``arg(mu_1 - 1)``, ``arg(1 - 1/mu_1)``, ``arg(mu_2 - 1)``,
-            ``arg(1 - 1/mu_2)``.
+            ``arg(1 - 1/mu_2)`` (to 1e-8 rad: they only feed :meth:`steps`).
         moduli : ndarray, shape (N, 2)
             ``|mu_1|`` and ``|mu_2|`` (``inf`` where they do not fit a double).
         """
@@ -196,14 +209,16 @@ class ChainDeterminant:
                          np.ascontiguousarray(coef), np.ascontiguousarray(sig), slot, lag, order,
                          np.ascontiguousarray(delay, dtype=np.complex128),
                          np.ascontiguousarray(reaction, dtype=np.complex128),
-                         self.n, self.leader, self.tail, self.free)
+                         self.n, self.leader, self.tail, self.free, bool(deflate))
 
-    def phase_steps(self, ph0: np.ndarray, ph1: np.ndarray, mod0: np.ndarray,
-                    mod1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Change of ``arg det P`` from points with factor phases ``ph0`` to ``ph1``, factor by
-        factor, and whether some factor turned by more than ``pi/4`` (the step is then not
-        trusted: subdivide). Arrays of shape ``(K, factor_count)`` and ``(K, 2)``.
+    def steps(self, phases: np.ndarray, moduli: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Change of ``arg det P`` between consecutive points along the middle axis, factor by
+        factor, and whether some factor turned by more than ``pi/4`` there (the step is then not
+        trusted: subdivide).
 
+        ``phases`` of shape ``(R, P, factor_count [+ 1])`` and ``moduli`` of shape ``(R, P, 2)``
+        as :meth:`evaluate` returns them (a last deflation column counts as one more factor),
+        in any memory layout (a transposed view is not copied); results of shape ``(R, P - 1)``.
         ``arg(mu - 1)`` is followed directly while ``|mu| < 1`` at both ends (it stays within
         ``pi/2`` of ``pi``), else as ``arg mu + arg(1 - 1/mu)`` with ``arg mu`` as a sum.
         """
@@ -211,9 +226,14 @@ class ChainDeterminant:
         is_leader[self.leader] = True
         is_tail = np.zeros(self.n, dtype=np.bool_)
         is_tail[self.tail[self.tail >= 0]] = True
-        return _phase_steps(np.ascontiguousarray(ph0, dtype=float), np.ascontiguousarray(ph1, dtype=float),
-                            np.ascontiguousarray(mod0, dtype=float), np.ascontiguousarray(mod1, dtype=float),
-                            self.n, self.leader.size, self.free, is_leader, is_tail)
+        return _phase_steps(phases, moduli, self.n, self.leader.size, self.free, is_leader, is_tail)
+
+    def phase_steps(self, ph0: np.ndarray, ph1: np.ndarray, mod0: np.ndarray,
+                    mod1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`steps` from points with phases ``ph0`` to ``ph1`` (shapes ``(K, F)`` and
+        ``(K, 2)``): results of shape ``(K,)``."""
+        steps, flag = self.steps(np.stack((ph0, ph1), axis=1), np.stack((mod0, mod1), axis=1))
+        return steps[:, 0], flag[:, 0]
 
 
 @njit(cache=True)
@@ -224,15 +244,62 @@ def _clog(z):  # pragma: no cover - compiled
     return complex(math.log(abs(z)), math.atan2(z.imag, z.real))
 
 
+#: Odd polynomial ``atan(t) ~ t sum_k c_k t^(2k)`` on ``[0, 1]``: the least-squares fit of degree
+#: 17 on Chebyshev points, max error 6.3e-9 rad (``tests/test_chain.py`` checks it).
+_ATAN = (0.999999905544559, -0.33332657845603464, 0.1998653737422673, -0.14164332554424863,
+         0.10507316738367566, -0.07247944322361616, 0.03989948568639873, -0.014458651152701112,
+         0.0024682350225119286)
+
+
+@njit(cache=True)
+def _arg(z):  # pragma: no cover - compiled
+    """``arg z`` to 1e-8 rad at a third of ``atan2``'s cost: the phases only feed phase steps
+    (winding numbers and the pi/4 test; a small continuous error cancels around a closed loop),
+    ``log det P`` itself is exact."""
+    x, y = z.real, z.imag
+    ax, ay = abs(x), abs(y)
+    big = max(ax, ay)
+    if big == 0.0:
+        return 0.0
+    t = min(ax, ay) / big
+    t2 = t * t
+    c0, c1, c2, c3, c4, c5, c6, c7, c8 = _ATAN
+    a = t * (c0 + t2 * (c1 + t2 * (c2 + t2 * (c3 + t2 * (c4 + t2 * (c5 + t2 * (c6 + t2 * (c7 + t2 * c8))))))))
+    if ay > ax:
+        a = 0.5 * math.pi - a
+    if x < 0.0:
+        a = math.pi - a
+    return -a if y < 0.0 else a
+
+
+@njit(cache=True)
+def _times(m, e, z):  # pragma: no cover - compiled
+    """``(m z, e)`` renormalised: a running product ``m 2^e`` that neither overflows nor
+    underflows (one logarithm at the end instead of one per factor)."""
+    m = m * z
+    size = abs(m.real) + abs(m.imag)
+    if size > 1e150 or 0.0 < size < 1e-150:
+        k = math.frexp(size)[1]
+        m = complex(math.ldexp(m.real, -k), math.ldexp(m.imag, -k))
+        e += k
+    return m, e
+
+
+@njit(cache=True)
+def _log_product(m, e):  # pragma: no cover - compiled
+    """``log(m 2^e)``."""
+    return _clog(m) + e * math.log(2.0)
+
+
 def _evaluate_points(lam, row_of, coef, sigma, slot, lag, order, delay, reaction, n, leader, tail,  # pragma: no cover
-                     free):
+                     free, deflate):
     """``log det P``, the factors' phases and the Floquet moduli at every point (compiled twice)."""
     N = lam.shape[0]
     U = leader.shape[0]
     F = n + 3 * U + 4
     D = coef.shape[1]
     logdet = np.empty(N, dtype=np.complex128)
-    phases = np.empty((N, F))
+    phases = np.empty((N, F + deflate))
     moduli = np.empty((N, 2))
     chunk = 64
     for c in prange((N + chunk - 1) // chunk):
@@ -249,6 +316,9 @@ def _evaluate_points(lam, row_of, coef, sigma, slot, lag, order, delay, reaction
                     cf[e] = cf[e] * sigma[k] + coef[r, m, e]
             logdet[k] = _point(lam[k], cf, slot, lag, order, delay[k], reaction[k], n, leader,
                                tail, free, s, d, u, w, phases[k], moduli[k])
+            if deflate:  # det P / lambda
+                logdet[k] -= _clog(lam[k])
+                phases[k, F] = -_arg(lam[k])
     return logdet, phases, moduli
 
 
@@ -276,11 +346,11 @@ def _point(L, coef, slot, lag, order, delay, reaction, n, leader, tail, free, s,
     for i in range(n):
         s[i] += L * L
     total = complex(0.0, math.pi) if U % 2 == 0 else complex(0.0, 0.0)  # (-1)^(U+1)
+    mt, et = 1.0 + 0j, 0  # the product of the free followers' entries and the u_p
     for i in range(n):
-        lg = _clog(s[i])
-        ph[i] = lg.imag
+        ph[i] = _arg(s[i])
         if free[i]:
-            total += lg
+            mt, et = _times(mt, et, s[i])
     j = n
     # the reduced cyclic tridiagonal matrix, row p multiplied by the tail's diagonal
     for p in range(U):
@@ -300,19 +370,19 @@ def _point(L, coef, slot, lag, order, delay, reaction, n, leader, tail, free, s,
             ph[:] = np.nan
             mod[:] = np.nan
             return complex(np.nan, np.nan)
-    log_wu = complex(0.0, 0.0)  # log prod (w_p / u_p) = log det of the monodromy matrix
+    mwu, ewu = 1.0 + 0j, 0  # prod (w_p / u_p) = det of the monodromy matrix
     has_w = True
     for p in range(U):
-        lu = _clog(u[p])
-        ph[j + p] = lu.imag
-        total += lu
+        ph[j + p] = _arg(u[p])
+        mt, et = _times(mt, et, u[p])
         if w[p] == 0:
             has_w = False
             ph[j + U + p] = 0.0
         else:
-            lw = _clog(w[p])
-            ph[j + U + p] = lw.imag
-            log_wu += lw - lu
+            ph[j + U + p] = _arg(w[p])
+            mwu, ewu = _times(mwu, ewu, w[p] / u[p])
+    total += _log_product(mt, et)
+    log_wu = _log_product(mwu, ewu) if has_w else complex(0.0, 0.0)
     # monodromy M = A_{U-1} ... A_0, A_p = [[-d_p/u_p, -w_p/u_p], [1, 0]], renormalised (only
     # its eigenvector is needed)
     m00, m01, m10, m11 = 1.0 + 0j, 0.0 + 0j, 0.0 + 0j, 1.0 + 0j
@@ -338,15 +408,15 @@ def _point(L, coef, slot, lag, order, delay, reaction, n, leader, tail, free, s,
         rho = m01 / (e1 - m00) if e1 != m00 else complex(np.inf, 0.0)
     else:
         rho = (e1 - m11) / m10 if m10 != 0 else complex(np.inf, 0.0)
-    log_mu1 = complex(0.0, 0.0)
+    mr, er = 1.0 + 0j, 0
     for p in range(U):  # the periodic solution: rho_{p+1} = -(d_p / u_p) kappa_p
         kappa = 1.0 + 0j
         if math.isfinite(abs(rho)) and rho != 0 and d[p] != 0:
             kappa = 1.0 + w[p] / (d[p] * rho)
         rho = -(d[p] / u[p]) * kappa
-        lk = _clog(kappa)
-        ph[j + 2 * U + p] = lk.imag
-        log_mu1 += _clog(rho)
+        ph[j + 2 * U + p] = _arg(kappa)
+        mr, er = _times(mr, er, rho)
+    log_mu1 = _log_product(mr, er)
     c = j + 3 * U
     # mu_1 - 1 and mu_2 - 1, without overflow: through 1 - 1/mu where |mu| > 1
     mod[0] = math.exp(log_mu1.real) if log_mu1.real < 700 else np.inf
@@ -389,17 +459,22 @@ def _wrap(x):  # pragma: no cover - compiled
 
 
 @njit(parallel=True, cache=True)
-def _phase_steps(ph0, ph1, mod0, mod1, n, U, free, is_leader, is_tail):  # pragma: no cover - compiled
-    """:meth:`ChainDeterminant.phase_steps`, one row per thread step."""
-    K = ph0.shape[0]
-    steps = np.zeros(K)
-    flag = np.zeros(K, dtype=np.bool_)
+def _phase_steps(ph, mod, n, U, free, is_leader, is_tail):  # pragma: no cover - compiled
+    """:meth:`ChainDeterminant.steps`, one row of steps per thread step."""
+    R, P, W = ph.shape
+    F = n + 3 * U + 4
+    steps = np.zeros((R, P - 1))
+    flag = np.zeros((R, P - 1), dtype=np.bool_)
     q = math.pi / 4
-    for r in prange(K):
+    for rp in prange(R * (P - 1)):
+        row = rp // (P - 1)
+        k = rp % (P - 1)
+        ph0 = ph[row, k]
+        ph1 = ph[row, k + 1]
         s_free = s_lt = s_u = s_w = s_k = 0.0
         b_free = b_lt = b_u = b_w = b_k = False
         for i in range(n):
-            d = _wrap(ph1[r, i] - ph0[r, i])
+            d = _wrap(ph1[i] - ph0[i])
             b = abs(d) > q
             if free[i]:
                 s_free += d
@@ -408,19 +483,19 @@ def _phase_steps(ph0, ph1, mod0, mod1, n, U, free, is_leader, is_tail):  # pragm
                 s_lt += d
                 b_lt |= b
         for p in range(U):
-            d = _wrap(ph1[r, n + p] - ph0[r, n + p])
+            d = _wrap(ph1[n + p] - ph0[n + p])
             s_u += d
             b_u |= abs(d) > q
-            d = _wrap(ph1[r, n + U + p] - ph0[r, n + U + p])
+            d = _wrap(ph1[n + U + p] - ph0[n + U + p])
             s_w += d
             b_w |= abs(d) > q
-            d = _wrap(ph1[r, n + 2 * U + p] - ph0[r, n + 2 * U + p])
+            d = _wrap(ph1[n + 2 * U + p] - ph0[n + 2 * U + p])
             s_k += d
             b_k |= abs(d) > q
         c = n + 3 * U
         e = np.empty(4)
         for j in range(4):
-            e[j] = _wrap(ph1[r, c + j] - ph0[r, c + j])
+            e[j] = _wrap(ph1[c + j] - ph0[c + j])
         total = s_free + s_u
         bad = b_free or b_u
         # arg mu_1 = sum_p [arg s_L + arg s_tail - arg u_p + arg kappa_p] (+ a constant)
@@ -429,8 +504,8 @@ def _phase_steps(ph0, ph1, mod0, mod1, n, U, free, is_leader, is_tail):  # pragm
         # |mu| >= 1 at both ends: 1 - 1/mu stays in Re > 0; |mu| < 1 at both: mu - 1 in Re < 0;
         # across |mu| = 1, 1 - 1/mu is trusted only while mu itself turns by less than pi/4
         for m in range(2):
-            hi0 = not (mod0[r, m] < 1.0)
-            hi1 = not (mod1[r, m] < 1.0)
+            hi0 = not (mod[row, k, m] < 1.0)
+            hi1 = not (mod[row, k + 1, m] < 1.0)
             arg_mu = mu1 if m == 0 else s_w - s_u - mu1
             if hi0 or hi1:
                 total += arg_mu + e[2 * m + 1]
@@ -440,9 +515,13 @@ def _phase_steps(ph0, ph1, mod0, mod1, n, U, free, is_leader, is_tail):  # pragm
                 bad = bad or abs(e[2 * m]) > q
             if hi0 != hi1 and abs(arg_mu) > q:
                 bad = True
+        for j in range(F, W):  # the deflation factor
+            d = _wrap(ph1[j] - ph0[j])
+            total += d
+            bad = bad or abs(d) > q
         if math.isfinite(total):
-            steps[r] = total
-            flag[r] = bad
+            steps[row, k] = total
+            flag[row, k] = bad
         else:
-            flag[r] = True
+            flag[row, k] = True
     return steps, flag

@@ -528,12 +528,13 @@ class LinearRing:
         return self.chain_factors(lam, th, method, pv, rows)[0]
 
     def chain_factors(self, lam: ArrayLike, theta: ArrayLike, method: DelayMethod | str, partials: np.ndarray,
-                      row_of: ArrayLike | None = None,
-                      sigma: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                      row_of: ArrayLike | None = None, sigma: ArrayLike | None = None,
+                      deflate: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``log det P`` and the phases of its factors through the chain of platoons
         (:meth:`.ChainDeterminant.evaluate`); arguments as :meth:`log_characteristic`, or, with
         ``sigma`` (one value per point), ``partials`` of shape ``(R, points, 3, D)``: their
-        coefficients as polynomials in ``sigma``, lowest power first."""
+        coefficients as polynomials in ``sigma``, lowest power first. ``deflate``: of
+        ``det P / lambda`` (the translation root of mode 0 removed)."""
         if self.chain is None:
             raise ValueError("this cell has no chain of platoons (fewer than three platoons)")
         method = DelayMethod.parse(method)
@@ -555,7 +556,7 @@ class LinearRing:
             reaction = np.ones(lam.size, dtype=complex)
         return self.chain.evaluate(lam, rows, coef, self._chain_slots, np.ravel(lag_index).astype(np.int64),
                                    self._kind.astype(np.int64), delay, reaction,
-                                   None if sigma is None else np.asarray(sigma, dtype=float).ravel())
+                                   None if sigma is None else np.asarray(sigma, dtype=float).ravel(), deflate)
 
     def delay_system(self, theta: float, h: float, a: float) -> DelaySystem:
         """Mode ``theta`` as a first-order delay system in ``u = (xi, xi')`` (exact delays)."""

@@ -51,6 +51,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._kernels import branch_scan, match_branches, phase_steps
+from .chain import common_scale as _common_scale
 from .delays import DelayMethod
 from .intervals import StableIntervals
 from .linear import LinearRing
@@ -676,32 +677,15 @@ class NeutralSolver:
         Floquet moduli of its factors (:meth:`.ChainDeterminant.evaluate`); at ``theta = 0`` the
         translation root is deflated (``det P / lambda``)."""
         rows, inv = np.unique(hi, return_inverse=True)  # partials as polynomials in sigma, per headway
-        ld, ph, mod = self.ring.chain_factors(lam, theta, self.method, C[rows], np.ravel(inv), sigma)
-        if theta == 0.0:  # the deflation as one more factor, 1 / lambda
-            ph = np.concatenate((ph, -np.angle(lam)[:, None]), axis=-1)
-            ld = ld - np.log(lam)
-        return ld, ph, mod
+        return self.ring.chain_factors(lam, theta, self.method, C[rows], np.ravel(inv), sigma, deflate=theta == 0.0)
 
-    def _chain_steps(self, ph: np.ndarray, mod: np.ndarray, ph1: np.ndarray | None = None,
-                     mod1: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _chain_steps(self, ph: np.ndarray, mod: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Factor by factor, the change of ``arg det P`` between consecutive points along the
-        second-to-last axis (or from ``ph`` to ``ph1``), and whether a factor turned by more
-        than ``pi/4`` there."""
+        middle axis of ``(R, P, factors)`` phases, and whether a factor turned by more than
+        ``pi/4`` there (:meth:`.ChainDeterminant.steps`)."""
         chain = self.ring.chain
         assert chain is not None
-        if ph1 is None:
-            ph0, ph1, mod0, mod1 = ph[..., :-1, :], ph[..., 1:, :], mod[..., :-1, :], mod[..., 1:, :]
-        else:
-            ph0, mod0 = ph, mod
-        assert mod1 is not None
-        shape = ph0.shape[:-1]
-        F = chain.factor_count
-        steps, flag = chain.phase_steps(ph0[..., :F].reshape(-1, F), ph1[..., :F].reshape(-1, F),
-                                        mod0.reshape(-1, 2), mod1.reshape(-1, 2))
-        if ph0.shape[-1] > F:  # the deflation factor
-            extra = _wrap(ph1[..., F] - ph0[..., F]).ravel()
-            steps, flag = steps + extra, flag | (np.abs(extra) > np.pi / 4)
-        return steps.reshape(shape), flag.reshape(shape)
+        return chain.steps(ph, mod)
 
     def _edge_turns(self, theta: float, hi: np.ndarray, w0: np.ndarray, s0: np.ndarray, w1: np.ndarray,
                     s1: np.ndarray, C: np.ndarray, points: int = 9) -> tuple[np.ndarray, np.ndarray]:
@@ -788,8 +772,8 @@ class NeutralSolver:
     def _isolate(self, theta: float, row: int, cells: np.ndarray, C: np.ndarray,
                  levels: int = 10) -> tuple[np.ndarray, np.ndarray]:
         """Shrink cells ``(w0, w1, s0, s1)`` of nonzero winding by bisection in both directions,
-        keeping every quarter whose own winding is nonzero (several zeros separate), until a
-        Newton iteration started at a centre stays on that cell's zero; returns the centres."""
+        keeping every quarter whose own winding is nonzero (several zeros separate), for
+        ``levels`` halvings; returns the centres (where :meth:`_refine` starts Newton)."""
         for _ in range(levels):
             if cells.shape[0] == 0:
                 break
@@ -821,7 +805,7 @@ class NeutralSolver:
         a5 = np.concatenate((aa, aa, aa, aa + da, aa - da))
         if self._chain:  # one common scale per candidate: the five values stay comparable
             ld = self._log_det(np.tile(theta, 5), 1j * w5, self._at(C[np.tile(hi, 5)], a5)).reshape(5, -1)
-            g = np.exp(ld - ld[0].real)
+            g = np.exp(ld - _common_scale(ld))
         else:
             g = self._det(np.tile(theta, 5), 1j * w5, a5, np.tile(hi, 5), C).reshape(5, -1)
         return g[0], (g[1] - g[2]) / (2 * dw), (g[3] - g[4]) / (2 * da)
@@ -1031,10 +1015,7 @@ class NeutralSolver:
         """:meth:`_phase_change` for chain rings: the phase followed factor by factor."""
         H = pv.shape[0]
         rows = np.repeat(np.arange(H), path.size)
-        ld, ph, mod = self.ring.chain_factors(np.tile(path, H), theta, self.method, pv, rows)
-        if theta == 0.0:
-            ph = np.concatenate((ph, -np.angle(np.tile(path, H))[:, None]), axis=-1)
-            ld = ld - np.log(np.tile(path, H))
+        ld, ph, mod = self.ring.chain_factors(np.tile(path, H), theta, self.method, pv, rows, deflate=theta == 0.0)
         ph, mod = ph.reshape(H, path.size, -1), mod.reshape(H, path.size, 2)
         start = ld.reshape(H, path.size)[:, 0].imag
         steps, flag = self._chain_steps(ph, mod)
@@ -1049,9 +1030,8 @@ class NeutralSolver:
             if hi.size > _SUBDIVISION_BUDGET:
                 break
             pts = z0[:, None] + t[None, :] * (z1 - z0)[:, None]
-            _, q, mq = self.ring.chain_factors(pts.ravel(), theta, self.method, pv, np.repeat(hi, t.size))
-            if theta == 0.0:
-                q = np.concatenate((q, -np.angle(pts.ravel())[:, None]), axis=-1)
+            _, q, mq = self.ring.chain_factors(pts.ravel(), theta, self.method, pv, np.repeat(hi, t.size),
+                                               deflate=theta == 0.0)
             q, mq = q.reshape(pts.shape + (-1,)), mq.reshape(pts.shape + (2,))
             q[:, 0], q[:, -1], mq[:, 0], mq[:, -1] = p0, p1, m0, m1  # the ends, as evaluated before
             sub, bad = self._chain_steps(q, mq)

@@ -27,6 +27,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
+from .chain import common_scale as _common_scale
 from .delays import DelayMethod
 from .linear import LinearRing
 from .spectral import spectral_eigenvalues
@@ -133,7 +134,7 @@ def refine_root(ring: LinearRing, lam0: ArrayLike, theta: float, h: float, a: fl
             ld = ring.log_characteristic(np.concatenate((x, x + step_h, x - step_h)), theta, method, pv)
             ld = ld.reshape(3, -1)
             with np.errstate(all="ignore"):
-                g = np.exp(ld - ld[0].real)
+                g = np.exp(ld - _common_scale(ld))
                 step = g[0] * (2 * step_h) / (g[1] - g[2])
         else:
             P = ring.mode_matrix(x, theta, h, a, method, partials=pv)

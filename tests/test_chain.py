@@ -267,3 +267,15 @@ def test_heterogeneous_intervals_against_the_full_system(case):
 @pytest.mark.parametrize("case", _SLOW, ids=[f"{c[0]}-M{c[1]}-{c[2]}-d{c[3]}-{c[4]}" for c in _SLOW])
 def test_heterogeneous_delayed_intervals_against_collocation(case):
     _check_against_reference(*case)
+
+
+def test_fast_phase_of_the_factors():
+    """The kernel's arg (a polynomial, not atan2) against NumPy's angle in every quadrant, on
+    the axes, at tiny and huge moduli."""
+    from stability.chain import _arg
+
+    rng = np.random.default_rng(3)
+    z = (rng.normal(size=4000) + 1j * rng.normal(size=4000)) * 10.0 ** rng.uniform(-300, 300, 4000)
+    z = np.concatenate([z, [1, -1, 1j, -1j, 1 + 1j, -1 - 1j, -1 + 1e-300j, -1 - 1e-300j, 0]])
+    err = np.array([abs(_arg(complex(q)) - np.angle(q)) for q in z])
+    assert err.max() < 1e-8
