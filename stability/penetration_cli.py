@@ -52,7 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_option(g, "delay_target")
     add_option(g, "reaction_delay", type=float, metavar="T")
     add_option(g, "delay_method", metavar="{exact,pade:K,taylor}")
-    v = ap.add_argument_group("heterogeneous vehicles")
+    v = ap.add_argument_group("heterogeneous vehicles", "the classes of the drawn rings; --ring reads "
+                              "them from the [hdv] and [cav] tables of a TOML file (the study places "
+                              "the vehicles itself)")
     add_vehicle_options(v)
     add_option(v, "seed", type=int, help="seed of the placements and of the per-vehicle draws [0]")
     s = ap.add_argument_group("stability")
@@ -91,15 +93,14 @@ def _int_at_least(value: int, low: int, flag: str, what: str) -> None:
 
 
 def _classes(args: argparse.Namespace) -> tuple[Any, Any]:
-    from .vehicles import VehicleClass, parse_class_params
+    from .vehicles import VehicleClass, load_classes, parse_class_params
 
-    if args.ring is not None:
-        raise ValueError("--ring: a penetration study draws its own rings; give the classes with "
-                         "--hdv-param/--cav-param/--hdv-base/--cav-base")
-    if not (args.hdv_param or args.cav_param or args.hdv_base or args.cav_base):
+    if not (args.hdv_param or args.cav_param or args.hdv_base or args.cav_base or args.ring):
         return None, None
     hdv = VehicleClass(args.hdv_base or "ovm", parse_class_params(args.hdv_param, "--hdv-param"))
     cav = VehicleClass(args.cav_base or "ovm", parse_class_params(args.cav_param, "--cav-param"))
+    if args.ring is not None:  # the file's class tables extend the options'
+        hdv, cav = load_classes(args.ring, hdv, cav)
     return hdv, cav
 
 

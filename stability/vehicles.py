@@ -54,7 +54,7 @@ if TYPE_CHECKING:
     from .equilibrium import Equilibrium
     from .platoon import PlatoonModel
 
-__all__ = ["SCANS", "DELAYS", "Distribution", "parse_value", "VehicleClass", "VehicleRing", "load_ring",
+__all__ = ["SCANS", "DELAYS", "Distribution", "parse_value", "VehicleClass", "VehicleRing", "load_ring", "load_classes",
            "parse_class_params", "vehicle_ring", "vehicle_values", "VehicleSpec"]
 
 #: What a stability map of a heterogeneous ring scans (see :meth:`VehicleRing.sensitivities`).
@@ -660,19 +660,7 @@ def load_ring(path: str | Path, hdv: VehicleClass | None = None, cav: VehicleCla
             unknown = sorted(set(spec) - {"arrangement", "hdv", "cav", "vehicle"})
             if unknown:
                 raise ValueError(f"unknown key {unknown[0]!r} (expected arrangement, hdv, cav, vehicle)")
-            classes = {"hdv": hdv, "cav": cav}
-            for name in ("hdv", "cav"):
-                table = spec.get(name, {})
-                if not isinstance(table, dict):
-                    raise ValueError(f"[{name}] must be a table")
-                base = table.get("base", classes[name].base)
-                if not isinstance(base, str):
-                    raise ValueError(f"[{name}] base must be a string")
-                if base != classes[name].base and not Path(base).is_absolute() and base.endswith((".toml", ".py")):
-                    base = str(path.parent / base)
-                vals = dict(classes[name].values)
-                vals.update({k: parse_value(v) for k, v in table.items() if k != "base"})
-                classes[name] = VehicleClass(base, vals, classes[name].base_params, classes[name].ovf)
+            classes = _toml_classes(spec, path, hdv, cav)
             rows_in = spec.get("vehicle")
             arrangement = spec.get("arrangement")
             if rows_in is None:
@@ -702,6 +690,56 @@ def load_ring(path: str | Path, hdv: VehicleClass | None = None, cav: VehicleCla
     if vehicles is not None and ring.size != vehicles:
         raise ValueError(f"{where} has {ring.size} vehicles, expected {vehicles} (--ring-vehicles)")
     return ring
+
+
+def _toml_classes(spec: dict[str, Any], path: Path, hdv: VehicleClass, cav: VehicleClass) -> dict[str, VehicleClass]:
+    """The ``[hdv]`` and ``[cav]`` tables of a TOML ring file, extending ``hdv`` and ``cav``."""
+    classes = {"hdv": hdv, "cav": cav}
+    for name in ("hdv", "cav"):
+        table = spec.get(name, {})
+        if not isinstance(table, dict):
+            raise ValueError(f"[{name}] must be a table")
+        base = table.get("base", classes[name].base)
+        if not isinstance(base, str):
+            raise ValueError(f"[{name}] base must be a string")
+        if base != classes[name].base and not Path(base).is_absolute() and base.endswith((".toml", ".py")):
+            base = str(path.parent / base)
+        vals = dict(classes[name].values)
+        vals.update({k: parse_value(v) for k, v in table.items() if k != "base"})
+        classes[name] = VehicleClass(base, vals, classes[name].base_params, classes[name].ovf)
+    return classes
+
+
+def load_classes(path: str | Path, hdv: VehicleClass | None = None,
+                 cav: VehicleClass | None = None) -> tuple[VehicleClass, VehicleClass]:
+    """The two classes of a TOML ring file that has only ``[hdv]`` and ``[cav]`` tables (for
+    studies that draw their own rings, e.g. ``platoon-penetration --ring``).
+
+    Raises
+    ------
+    ValueError
+        In one line: not a TOML file, an unknown key, or vehicles or an arrangement given (the
+        study places the vehicles itself).
+    """
+    path = Path(path)
+    where = f"ring file {path.name}"
+    try:
+        if path.suffix.lower() != ".toml":
+            raise ValueError("a study that draws its own rings reads the classes of a TOML file "
+                             "([hdv] and [cav] tables)")
+        with open(path, "rb") as fh:
+            spec = tomllib.load(fh)
+        unknown = sorted(set(spec) - {"hdv", "cav"})
+        if unknown:
+            raise ValueError(f"{unknown[0]!r} is not for a study that draws its own rings "
+                             "(expected only [hdv] and [cav] tables)")
+        classes = _toml_classes(spec, path, hdv or VehicleClass(), cav or VehicleClass())
+    except OSError as exc:
+        raise ValueError(f"{where}: cannot read it ({exc.strerror or exc})") from None
+    except (ValueError, tomllib.TOMLDecodeError) as exc:
+        msg = " ".join(str(exc).split())
+        raise ValueError(msg if msg.startswith(where) else f"{where}: {msg}") from None
+    return classes["hdv"], classes["cav"]
 
 
 def _ring_from_rows(rows: list[dict[str, Any]], hdv: VehicleClass, cav: VehicleClass, seed: int,

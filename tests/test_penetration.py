@@ -178,6 +178,26 @@ def test_cli_json_contract_and_resume(tmp_path):
     assert "12 skipped" in p2.stderr
 
 
+def test_ring_file_classes(tmp_path):
+    """``--ring`` gives the classes of a study from a TOML file's [hdv]/[cav] tables: the same
+    answer as the options; a file that places vehicles is refused in one line."""
+    toml = tmp_path / "classes.toml"
+    toml.write_text('[hdv]\na = 0.7\n[cav]\nbase = "fvdm"\nlambda_dv = 0.3\na = 1.1\n')
+    common = ["--model", "none", "--vehicles", "10", "--shares", "0.5", "--samples", "2", "--format", "json",
+              "--workers", "1", "--quiet", "--no-growth-rate"]
+    a = _cli(*common, "--ring", str(toml))
+    b = _cli(*common, "--hdv-param", "a=0.7", "--cav-base", "fvdm", "--cav-param", "lambda_dv=0.3",
+             "--cav-param", "a=1.1")
+    assert a.returncode == b.returncode == 0, a.stderr + b.stderr
+    assert json.loads(a.stdout)["shares"] == json.loads(b.stdout)["shares"]
+    for text, suffix, needle in [('arrangement = "3,1"\n', ".toml", "'arrangement' is not for a study"),
+                                 ("class\nhdv\n", ".csv", "reads the classes of a TOML file")]:
+        bad = tmp_path / f"bad{suffix}"
+        bad.write_text(text)
+        p = _cli(*common, "--ring", str(bad))
+        assert p.returncode == 2 and needle in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
 @pytest.mark.slow
 def test_li_wang_zheng_formations_on_ovm_rings():
     """Li, Wang & Zheng 2020 find uniform spacing and one platoon the two optimal formations of
