@@ -75,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--criterion", action="store_true",
                    help="print the derived long-wave criterion beside the paper's printed theorem")
     o.add_argument("--latex", action="store_true", help="with --criterion: LaTeX instead of plain text")
+    from .options import OPTIONS
+
+    add_option(o, "hopf", action=argparse.BooleanOptionalAction, help=OPTIONS["hopf"].help)
     add_quiet(o)
     o.add_argument("--force", action="store_true",
                    help="run work beyond the size limits (cell size, headways, modes, memory)")
@@ -193,6 +196,11 @@ def _fmt(x) -> str:
     return "-" if x is None else f"{x:.4g}"
 
 
+def _fmt_hopf(pt) -> str:
+    """The criticality at each end of a point's stable intervals, ascending: ``super,sub``."""
+    return ",".join("?" if b.hopf is None else b.hopf.criticality for b in pt.boundaries) or "-"
+
+
 def _table(sm, rows_max: int = 15) -> str:
     out = io.StringIO()
     out.write(f"{sm.model.label}; cell {sm.arrangement.label}; {sm.domain}; delays {sm.method.label}; "
@@ -202,16 +210,22 @@ def _table(sm, rows_max: int = 15) -> str:
         out.write(f"\ndelay tau_f = {curve.delay:g} s, tau_b = {curve.delay_bwd:g} s\n")
         pts = curve.points
         ww = any(pt.wilson_ward is not None for pt in pts)
+        hopf = any(pt.boundaries is not None for pt in pts)
         out.write(f"{'h (m)':>8} {'V_prime':>8}  {'stable a (exact)':<30} {'theorem':>8} {'longwave':>8}"
-                  + (f" {'W&W':>8}" if ww else "") + "\n")
+                  + (f" {'W&W':>8}" if ww else "") + (f"  {'Hopf':<10}" if hopf else "") + "\n")
         step = max(1, int(np.ceil(len(pts) / rows_max)))
         for pt in pts[::step]:
             stable = _fmt_intervals(pt.stable_a) + ("" if pt.certified else " ?")
             out.write(f"{pt.h:8.3f} {_fmt(pt.slope):>8}  {stable:<30} "
                       f"{_fmt(pt.theorem):>8} {_fmt(pt.longwave):>8}"
-                      + (f" {_fmt(pt.wilson_ward):>8}" if ww else "") + "\n")
+                      + (f" {_fmt(pt.wilson_ward):>8}" if ww else "")
+                      + (f"  {_fmt_hopf(pt) if pt.boundaries is not None else '-':<10}" if hopf else "") + "\n")
         if step > 1:
             out.write(f"(every {step}th of {len(pts)} headways; --format csv or json for all)\n")
+    if any(pt.boundaries is not None for c in sm.curves for pt in c.points):
+        out.write("\nHopf: criticality of the nonlinear ring's Hopf bifurcation at each end of the stable "
+                  "intervals (super: a small wave past the boundary; sub: bistable before it; ?: not "
+                  "computed, see --format json)")
     out.write(f"\ntheorem: {theorem}; longwave: derived lambda_2 > 0 boundary"
               + ("; W&W: Wilson & Ward 2011 test" if any(pt.wilson_ward is not None for c in sm.curves
                                                           for pt in c.points) else "") + "\n")
@@ -226,17 +240,19 @@ def _csv(sm) -> str:
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
     w.writerow(["delay", "delay_bwd", "h", "V_prime", "interval", "a_lo", "a_hi", "theorem", "longwave",
-                "wilson_ward", "certified"])
+                "wilson_ward", "certified", "hopf_lo", "hopf_hi"])
     for curve in sm.curves:
         for pt in curve.points:
             ivs = pt.stable_a or [(None, None)]
+            at = {b.a: ("?" if b.hopf is None else b.hopf.criticality) for b in pt.boundaries or ()}
             for k, (lo, hi) in enumerate(ivs):
                 w.writerow([curve.delay, curve.delay_bwd, pt.h, "" if pt.slope is None else pt.slope,
                             k if pt.stable_a else "",
                             "" if lo is None else lo, "" if hi is None else hi,
                             "" if pt.theorem is None else pt.theorem,
                             "" if pt.longwave is None else pt.longwave,
-                            "" if pt.wilson_ward is None else pt.wilson_ward, pt.certified])
+                            "" if pt.wilson_ward is None else pt.wilson_ward, pt.certified,
+                            at.get(lo, ""), at.get(hi, "")])
     return out.getvalue()
 
 
@@ -317,7 +333,8 @@ def run(argv: Sequence[str] | None = None) -> int:
         progress = lambda msg: print(f"{PROG}: {msg} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     sm = stability_map(model, arrangement, delays=args.delay, delay_bwd=args.delay_bwd, headways=h,
                        ring_vehicles=args.ring_vehicles, a_max=args.a_max, method=args.delay_method,
-                       theta_points=args.theta_points, progress=progress, vehicles=vehicles, scan=args.scan)
+                       theta_points=args.theta_points, progress=progress, vehicles=vehicles, scan=args.scan,
+                       hopf=args.hopf)
     crit = _criterion(model, arrangement, args.latex) if args.criterion else None
     if args.format == "json":
         d = sm.to_dict()
@@ -345,6 +362,10 @@ def run(argv: Sequence[str] | None = None) -> int:
         from .plot import plot_stability_map
 
         ax = plot_stability_map(sm)
+        if args.hopf:
+            from .hopf import plot_hopf_boundaries
+
+            plot_hopf_boundaries(sm, ax)
         with atomic_output(plot_path) as tmp:
             ax.figure.savefig(tmp, dpi=200, format=os.path.splitext(plot_path)[1][1:].lower())
         print(f"{PROG}: figure written to {os.path.abspath(plot_path)}",

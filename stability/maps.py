@@ -40,6 +40,7 @@ if TYPE_CHECKING:  # xarray is imported where it is used: ``import stability`` s
     import xarray
 
     from .base import CarFollowingModel
+    from .hopf import HopfBoundary
 
 __all__ = ["StabilityPoint", "NeutralCurve", "StabilityMap", "stability_map", "continuum_modes",
            "default_headways", "check_headways"]
@@ -56,6 +57,8 @@ class StabilityPoint:
     (``certified`` of :class:`~stability.neutral.StableSet`; for the continuum, on the grid of mode angles).
     ``stable_a`` is a :class:`~stability.intervals.StableIntervals` (a plain list of ``(lo, hi)``
     pairs is accepted and converted, with the range's top unknown).
+    ``boundaries``: with ``stability_map(..., hopf=True)``, the Hopf bifurcation at every end of
+    ``stable_a`` inside ``(0, a_max)`` (:class:`~stability.hopf.HopfBoundary`), else ``None``.
     """
 
     h: float
@@ -66,6 +69,7 @@ class StabilityPoint:
     unstable_at_a_max: int = 0
     wilson_ward: float | None = None
     certified: bool = True
+    boundaries: tuple[HopfBoundary, ...] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.stable_a, StableIntervals):
@@ -78,12 +82,15 @@ class StabilityPoint:
         return self.stable_a.critical_a
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain data (the JSON output of ``stabmap``)."""
-        return {"h": self.h, "V_prime": self.slope,
-                "stable_a": self.stable_a.to_json(),
-                "theorem": self.theorem, "longwave": self.longwave,
-                "unstable_roots_at_a_max": self.unstable_at_a_max, "wilson_ward": self.wilson_ward,
-                "certified": self.certified}
+        """Plain data (the JSON output of ``stabmap``; ``"boundaries"`` only when computed)."""
+        out: dict[str, Any] = {"h": self.h, "V_prime": self.slope,
+                               "stable_a": self.stable_a.to_json(),
+                               "theorem": self.theorem, "longwave": self.longwave,
+                               "unstable_roots_at_a_max": self.unstable_at_a_max,
+                               "wilson_ward": self.wilson_ward, "certified": self.certified}
+        if self.boundaries is not None:
+            out["boundaries"] = [b.to_dict() for b in self.boundaries]
+        return out
 
 
 @dataclass(frozen=True)
@@ -303,6 +310,7 @@ def stability_map(
     progress: Callable[[str], None] | None = None,
     vehicles: VehicleRing | None = None,
     scan: str = "a",
+    hopf: bool = False,
 ) -> StabilityMap:
     """Exact stable intervals of ``a`` across headways, one curve per delay.
 
@@ -338,6 +346,10 @@ def stability_map(
         With ``vehicles``: what ``stable_a`` is an interval of (:meth:`.VehicleRing.sensitivities`):
         the mean sensitivity of the ring with every vehicle's ``a`` in proportion, that of the
         CAVs with the HDVs at their own ``a``, or the converse.
+    hopf : bool
+        Also the Hopf bifurcation of the nonlinear ring at every end of the stable intervals
+        (:func:`stability.hopf.hopf_boundaries`: first Lyapunov coefficient, sub- or
+        supercritical), as ``StabilityPoint.boundaries``. Exact delays and rings of one law only.
 
     Examples
     --------
@@ -396,6 +408,7 @@ def stability_map(
         ring = LinearRing(m, arrangement, vehicles, scan)
         solver = NeutralSolver(ring, modes, a_max, method)
         sets: list[StableSet] = solver.solve(h)
+        hopf_ring = _hopf_analysis(hopf, m, arrangement, heterogeneous, method, notes)
         printed = None if heterogeneous else printed_criterion(m, arrangement)
         lw = _longwave(m, arrangement, ring, method)
         points = []
@@ -419,8 +432,15 @@ def stability_map(
             if lw_crit is None and limit is not None:  # e.g. stable for every a
                 lw_crit = limit.critical_a
             ww = wilson_ward_critical(m.base, float(h[k]), a_max) if hdv_string else None
+            ends = None
+            if hopf_ring is not None:
+                from .hopf import hopf_boundaries
+
+                cells = None if ring_vehicles is None else ring_vehicles // arrangement.size
+                ends = tuple(hopf_boundaries(hopf_ring, st, intervals, solver.modes, cells, a_max))
             points.append(StabilityPoint(float(h[k]), float(slopes[k]) if has_slope else None,
-                                         intervals, th, lw_crit, st.unstable_at_a_max, ww, st.certified))
+                                         intervals, th, lw_crit, st.unstable_at_a_max, ww, st.certified,
+                                         ends))
         curves.append(NeutralCurve(m.tau_f, m.tau_b, points))
         uncertified = [pt.h for pt in points if not pt.certified]
         if uncertified:
@@ -437,6 +457,27 @@ def stability_map(
             progress(f"delay {m.tau_f:g} s: {len(points)} headways done")
     return StabilityMap(model, arrangement, ring_vehicles, float(a_max), method, curves,
                         printed.label if printed else None, notes, scan, vehicles)
+
+
+def _hopf_analysis(hopf: bool, model: PlatoonModel, arrangement: Arrangement, heterogeneous: bool,
+                   method: DelayMethod, notes: list[str]) -> Any:
+    """The :class:`~stability.hopf.HopfAnalysis` of a map's curve, or ``None`` (with a note
+    when it was asked for but does not apply)."""
+    if not hopf:
+        return None
+    if heterogeneous or not method.is_exact:
+        why = "heterogeneous rings" if heterogeneous else f"delay treatment {method.label} (exact only)"
+        note = f"Hopf criticality is not computed for {why}"
+        if note not in notes:
+            notes.append(note)
+        return None
+    from .hopf import HopfAnalysis
+
+    try:  # the law's derivatives are derived symbolically here: a law SymPy cannot take loses
+        return HopfAnalysis(model, arrangement)  # only its Hopf entries, never the map
+    except Exception as exc:  # noqa: BLE001 (any failure of the optional part)
+        notes.append(f"Hopf criticality is not computed: {exc}")
+        return None
 
 
 def _disagreements(label: str | None, kind: str, model: PlatoonModel, points: list[StabilityPoint], a_max: float,
