@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_option(g, "N", default=None, shown_default=4, type=int)
     add_option(g, "arrangement", metavar="SPEC")
     add_option(g, "p", default=None, shown_default=0.3, type=float)
-    add_option(g, "delay", type=float, nargs="+", default=[0.0], shown_default=0.0, metavar="T",
+    add_option(g, "delay", type=float, nargs="+", default=None, shown_default=0.0, metavar="T",
                help="forward communication delay(s) tau_f, s; several values give several curves [0]")
     add_option(g, "delay_bwd", type=float, metavar="T")
     add_option(g, "delay_target")
@@ -67,6 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--continuum", action="store_true", help="an infinitely long road (the default)")
     add_option(s, "a_max", type=float)
     add_option(s, "theta_points", type=int)
+    q = ap.add_argument_group("design query (instead of a map; stability.design)")
+    add_option(q, "solve_for")
+    add_option(q, "solve_range", type=float, nargs=2, metavar=("LO", "HI"))
+    add_option(q, "a", type=float, default=None, metavar="A",
+               help="sensitivity a, 1/s, with --solve-for delay, p or N [0.6]")
     o = ap.add_argument_group("output")
     add_format(o, ("text", "csv", "json"), legacy_table=True)
     o.add_argument("--plot", metavar="PATH", default=None,
@@ -294,6 +299,11 @@ def _criterion(model, arrangement, latex: bool) -> dict:
 def run(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    if args.solve_for is not None or args.a is not None:  # a design query, not a map
+        from .design import solve_for_command
+
+        return solve_for_command(args, PROG)
+    args.delay = [0.0] if args.delay is None else args.delay
     from .arrangement import Arrangement, parse_arrangement
     from .delays import DelayMethod
     from .maps import check_headways, stability_map

@@ -181,6 +181,24 @@ OPTIONS: dict[str, Option] = _options(
     Option("ring_vehicles", "a finite ring of M vehicles (its discrete Fourier modes)", minimum=1,
            long_name="vehicles on a finite ring"),
     Option("theta_points", "continuum: mode angles in (0, pi]", default=64, minimum=2),
+    # stability charts and design queries
+    Option("x", "parameter of the chart's x axis: h, a, delay (t_df), delay_bwd (t_db), p, reaction_delay, or "
+                "a parameter of the base law (e.g. v_f, lambda_dv, T)", long_name="chart x-axis parameter"),
+    Option("y", "parameter of the chart's y axis (as --x)", long_name="chart y-axis parameter"),
+    Option("x_range", "range of the x axis [the paper's: a in (0, a_max], delays in [0, 2] s, h in (h_s, h_f), "
+                      "p in [0, 1], a base-law parameter from half to 1.5 times its value]",
+           long_name="chart x-axis range"),
+    Option("y_range", "range of the y axis (as --x-range)", long_name="chart y-axis range"),
+    Option("slices", "slices per direction, the chart's edges included, whose crossings seed the curves",
+           default=4, minimum=2),
+    Option("resolution", "pixels per side of the raster that finds the chart's regions", default=200,
+           minimum=16),
+    Option("solve_for", "design query: every interval of this parameter where the ring is stable, the others "
+                        "given (delay: the forward delay, the backward one following unless --delay-bwd; N: the "
+                        "platoon size, an integer scan)", choices=("delay", "p", "a", "N"),
+           long_name="parameter of the design query"),
+    Option("solve_range", "range of --solve-for's parameter [delay: 0 to 2 s; p: 0 to 1; a: (0, a_max]; "
+                          "N: 1 to 10]", long_name="range of the design query"),
     Option("hopf", "the Hopf bifurcation of the nonlinear ring at every end of the stable intervals: "
                    "first Lyapunov coefficient, sub- or supercritical (--no-hopf: skip it)", default=True,
            long_name="Hopf criticality at the boundaries"),
