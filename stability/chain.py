@@ -45,10 +45,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 if TYPE_CHECKING:
     from .platoon import VehicleLaw
@@ -291,9 +291,11 @@ def _log_product(m, e):  # pragma: no cover - compiled
     return _clog(m) + e * math.log(2.0)
 
 
-def _evaluate_points(lam, row_of, coef, sigma, slot, lag, order, delay, reaction, n, leader, tail,  # pragma: no cover
-                     free, deflate):
-    """``log det P``, the factors' phases and the Floquet moduli at every point (compiled twice)."""
+@njit(cache=True)
+def _evaluate(lam, row_of, coef, sigma, slot, lag, order, delay, reaction, n, leader, tail,  # pragma: no cover
+              free, deflate):
+    """``log det P``, the factors' phases and the Floquet moduli at every point (one thread:
+    OpenMP threads spin where other processes share the cores, measured 5x slower)."""
     N = lam.shape[0]
     U = leader.shape[0]
     F = n + 3 * U + 4
@@ -301,34 +303,23 @@ def _evaluate_points(lam, row_of, coef, sigma, slot, lag, order, delay, reaction
     logdet = np.empty(N, dtype=np.complex128)
     phases = np.empty((N, F + deflate))
     moduli = np.empty((N, 2))
-    chunk = 64
-    for c in prange((N + chunk - 1) // chunk):
-        s = np.empty(2 * n + 3 * U, dtype=np.complex128)  # scratch, once per chunk
-        d = np.empty(U, dtype=np.complex128)
-        u = np.empty(U, dtype=np.complex128)
-        w = np.empty(U, dtype=np.complex128)
-        cf = np.empty(coef.shape[2], dtype=np.complex128)
-        for k in range(c * chunk, min(N, (c + 1) * chunk)):
-            r = row_of[k]
-            cf[:] = coef[r, D - 1]
-            for m in range(D - 2, -1, -1):  # Horner in sigma
-                for e in range(cf.shape[0]):
-                    cf[e] = cf[e] * sigma[k] + coef[r, m, e]
-            logdet[k] = _point(lam[k], cf, slot, lag, order, delay[k], reaction[k], n, leader,
-                               tail, free, s, d, u, w, phases[k], moduli[k])
-            if deflate:  # det P / lambda
-                logdet[k] -= _clog(lam[k])
-                phases[k, F] = -_arg(lam[k])
+    s = np.empty(2 * n + 3 * U, dtype=np.complex128)  # scratch
+    d = np.empty(U, dtype=np.complex128)
+    u = np.empty(U, dtype=np.complex128)
+    w = np.empty(U, dtype=np.complex128)
+    cf = np.empty(coef.shape[2], dtype=np.complex128)
+    for k in range(N):
+        r = row_of[k]
+        cf[:] = coef[r, D - 1]
+        for m in range(D - 2, -1, -1):  # Horner in sigma
+            for e in range(cf.shape[0]):
+                cf[e] = cf[e] * sigma[k] + coef[r, m, e]
+        logdet[k] = _point(lam[k], cf, slot, lag, order, delay[k], reaction[k], n, leader,
+                           tail, free, s, d, u, w, phases[k], moduli[k])
+        if deflate:  # det P / lambda
+            logdet[k] -= _clog(lam[k])
+            phases[k, F] = -_arg(lam[k])
     return logdet, phases, moduli
-
-
-#: Thread start-up costs milliseconds on a loaded machine: short batches run on one thread.
-_evaluate_parallel = njit(parallel=True, cache=True)(_evaluate_points)
-_evaluate_serial = njit(cache=True)(_evaluate_points)
-
-
-def _evaluate(*args: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    return (_evaluate_parallel if len(args[0]) > 2048 else _evaluate_serial)(*args)
 
 
 @njit(cache=True)
@@ -458,15 +449,15 @@ def _wrap(x):  # pragma: no cover - compiled
     return x - 2.0 * math.pi * round(x / (2.0 * math.pi))
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def _phase_steps(ph, mod, n, U, free, is_leader, is_tail):  # pragma: no cover - compiled
-    """:meth:`ChainDeterminant.steps`, one row of steps per thread step."""
+    """:meth:`ChainDeterminant.steps` (one thread, as :func:`_evaluate`)."""
     R, P, W = ph.shape
     F = n + 3 * U + 4
     steps = np.zeros((R, P - 1))
     flag = np.zeros((R, P - 1), dtype=np.bool_)
     q = math.pi / 4
-    for rp in prange(R * (P - 1)):
+    for rp in range(R * (P - 1)):
         row = rp // (P - 1)
         k = rp % (P - 1)
         ph0 = ph[row, k]
