@@ -28,7 +28,10 @@ Curves by domain:
   ``theta -> 0+`` (``kind="longwave"``): the curve ``lambda_2(x, y) = 0`` of the derived
   criterion (:func:`~stability.criteria.longwave_coefficients`), ``omega = 0``. As in
   :func:`~stability.maps.stability_map`, mode angles below the smallest nonzero angle of the
-  continuum grid are left to the long-wave limit.
+  continuum grid are left to the long-wave limit; an envelope whose continuation stalls as its
+  crossing turns into a long wave ends there (its equations degenerate like ``theta^2``). The
+  real modes ``theta = 0, pi`` have their own curves (``kind="mode"``): inside a band they
+  are where a mode gains its second unstable root (a complex mode's pair meets its twin's).
 
 Seeds: the crossings on a few one-dimensional slices through the chart, in both directions
 (the chart's edges always among them, so that every curve that reaches an edge is found). A
@@ -42,9 +45,12 @@ skipped (traced curves are deduplicated, so two curves that cross are each trace
 neither is lost).
 
 Regions: the curves are drawn into a raster; its connected components (four-connected) are the
-regions. Each region's count is taken at the point farthest from every curve and checked at up
-to two more points of the region: a region whose counts disagree has a curve missing, and the
-chart is then not certified.
+regions. Each region's count is taken at the point farthest from every curve and, for a region
+of at least 2 % of the chart, checked at the point farthest from that one: a region whose
+counts disagree has a curve missing, and the chart is then not certified. On a finite ring the
+count is the ring's number of unstable roots; on the continuum the largest number of one mode's
+unstable roots over the grid of mode angles (2 where a band of waves is unstable at ``pi``,
+where the pair of a real mode is).
 
 The charts the paper's readers ask for (``stabchart`` runs the same)::
 
@@ -87,7 +93,7 @@ from .platoon import PlatoonModel
 from .roots import ring_modes
 
 if TYPE_CHECKING:  # matplotlib is imported where it draws
-    from matplotlib.axes import Axes
+    import matplotlib.axes
 
 __all__ = ["CHART_PARAMETERS", "PARAMETER_ALIASES", "ChartAxis", "ChartCurve", "ChartRegion", "StabilityChart",
            "stability_chart", "plot_stability_chart", "plot_stable_boundaries", "parameter_name", "default_range",
@@ -1149,6 +1155,27 @@ class StabilityChart:
         """``"continuum"`` or the ring's size, for reports."""
         return "continuum" if self.ring_vehicles is None else f"ring of {self.ring_vehicles} vehicles"
 
+    def title(self) -> str:
+        """The chart in words: the connection, the cell, the domain and the values held."""
+        from .plot import arrangement_words
+
+        m = self.model
+        words = {"ovm": "OVM (all HDV)", "none": "no connection", "front": "front connection",
+                 "twoway": "two-way connection"}[m.connection]
+        axes = (self.x.name, self.y.name)
+        held = []
+        symbols = {"h": ("h", "m"), "a": ("a", "1/s"), "delay": ("t_df", "s"), "delay_bwd": ("t_db", "s"),
+                   "p": ("p", ""), "reaction_delay": ("tau_r", "s")}
+        for k, v in self.fixed.items():
+            if k in axes or v is None or (k == "p" and m.connection != "twoway"):
+                continue
+            if k in _DELAYS and (v == 0 or (m.connection in ("ovm", "none") and k != "reaction_delay")):
+                continue
+            name, unit = symbols.get(k, (k, ""))
+            held.append(f"{name} = {v:g}{' ' + unit if unit else ''}")
+        return f"{words}, {arrangement_words(self.arrangement)}, {self.domain}" + (
+            f"\n{', '.join(held)}" if held else "")
+
     def stable_fraction(self) -> float:
         """Fraction of the chart that is stable."""
         return float(sum(r.area for r in self.regions if r.stable))
@@ -1173,7 +1200,7 @@ class StabilityChart:
 
     def region_at(self, x: float, y: float) -> ChartRegion | None:
         """The region containing ``(x, y)`` (``None`` on a curve, outside, or in a region too
-        small to count), looked up in :attr:`raster`."""
+        small to count), looked up in ``raster``."""
         n = self.raster.shape[0]
         i = int(np.floor((x - self.x.start) / (self.x.stop - self.x.start) * n))
         j = int(np.floor((y - self.y.start) / (self.y.stop - self.y.start) * n))
@@ -1185,7 +1212,7 @@ class StabilityChart:
         """The pieces of the curves that bound a stable region (stable on one side only): the
         stability boundary, e.g. the critical delay against ``a``. Each piece is an array of
         points ``(x, y)``, shape ``(K, 2)``. The sides are read from a raster ``factor`` times
-        finer than :attr:`raster` (where two curves come closer than its pixels, e.g. where an
+        finer than ``raster`` (where two curves come closer than its pixels, e.g. where an
         envelope leaves the long-wave curve, a short piece may be misread)."""
         fine = _fine_regions(self, factor)
         n = fine.shape[0]
@@ -1867,8 +1894,8 @@ def _fine_regions(chart: StabilityChart, factor: int) -> np.ndarray:
     return out
 
 
-def plot_stability_chart(chart: StabilityChart, ax: Axes | None = None, title: str | None = None, *,
-                         counts: bool = True, colorbar: bool = True) -> Axes:
+def plot_stability_chart(chart: StabilityChart, ax: matplotlib.axes.Axes | None = None, title: str | None = None,
+                         *, counts: bool = True, colorbar: bool = True) -> matplotlib.axes.Axes:
     """Draw a chart: the stable region shaded, every curve (a mode's in the colour of its angle,
     the continuum's envelope coloured along it by the angle of its crossing, the long-wave limit
     dashed, real roots through 0 dotted), and each region's number of unstable roots.
@@ -1936,9 +1963,7 @@ def plot_stability_chart(chart: StabilityChart, ax: Axes | None = None, title: s
     ax.set_xlabel(chart.x.label)
     ax.set_ylabel(chart.y.label)
     if title is None:
-        from .plot import arrangement_words
-
-        title = f"{chart.model.label.split(';')[0]}, {arrangement_words(chart.arrangement)}, {chart.domain}"
+        title = chart.title()
     ax.set_title(title, fontsize=10)
     if handles:
         ax.legend(handles=handles, fontsize=7, loc="best", framealpha=0.85)
@@ -1946,7 +1971,8 @@ def plot_stability_chart(chart: StabilityChart, ax: Axes | None = None, title: s
 
 
 def plot_stable_boundaries(charts: Sequence[StabilityChart], labels: Sequence[str] | None = None,
-                           ax: Axes | None = None, title: str | None = None) -> Axes:
+                           ax: matplotlib.axes.Axes | None = None,
+                           title: str | None = None) -> matplotlib.axes.Axes:
     """Overlay the stability boundaries (:meth:`StabilityChart.stable_boundary`) of several
     charts of the same two parameters, e.g. the critical delay against ``a`` for platoon sizes
     N = 2..6, each in its own colour (the stable side is where the chart says; the first chart's

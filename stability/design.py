@@ -109,7 +109,7 @@ class DesignResult:
         """The headline answer: the largest tolerable delay (upper end of the stable interval
         starting at the range's start; the range's top if stable throughout); the smallest
         stable ``p`` (the lower end of the first stable interval: larger values may be unstable
-        again, see :attr:`intervals`); the critical ``a`` (from which every ``a`` up to the
+        again, see ``intervals``); the critical ``a`` (from which every ``a`` up to the
         range's top is stable); the smallest stable ``N``. ``None`` when there is none."""
         if self.parameter == "N":
             return self.stable_values[0] if self.stable_values else None

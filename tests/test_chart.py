@@ -352,3 +352,60 @@ def test_continuum_label_grid_is_the_maps(monkeypatch):
     stability_chart(PlatoonModel("twoway"), CELL, "delay", "a", x_range=(0.0, 0.2), y_range=(2.0, 3.0),
                     slices=2, resolution=20)
     assert seen["theta_min"] == continuum_modes(64)[1]
+
+
+# -- the continuation itself, on curves whose shape is known ----------------------------------------
+
+def _synthetic(residual):
+    from stability.chart import _Problem
+
+    return _Problem(residual, np.zeros(3), np.ones(3), box=(1, 2))
+
+
+def test_continuation_passes_a_cusp_of_the_projection():
+    # (x, y) = (0.5 + w^2, 0.5 + w^3): a cusp at w = 0 in the chart, smooth in (w, x, y)
+    from stability.chart import _trace
+
+    prob = _synthetic(lambda U: np.stack((U[:, 1] - 0.5 - U[:, 0] ** 2, U[:, 2] - 0.5 - U[:, 0] ** 3), axis=-1))
+    tr = _trace(prob, np.array([0.3, 0.59, 0.527]))
+    w, x, y = tr.z.T
+    assert tr.ends == ("edge", "edge") and w.min() < -0.5 and w.max() > 0.5  # through the cusp, both ways
+    assert np.min(np.hypot(x - 0.5, y - 0.5)) < 1e-3  # it reaches the cusp point
+    np.testing.assert_allclose(x, 0.5 + w**2, atol=1e-9)
+    np.testing.assert_allclose(y, 0.5 + w**3, atol=1e-9)
+
+
+def test_continuation_turns_back_and_closes_loops():
+    from stability.chart import _trace
+
+    # a turning point of x along the curve: x = 0.9 - (y - 0.5)^2, the frequency along for the ride
+    prob = _synthetic(lambda U: np.stack((U[:, 1] - 0.9 + (U[:, 2] - 0.5) ** 2, U[:, 0] - U[:, 2]), axis=-1))
+    tr = _trace(prob, np.array([0.1, 0.9 - 0.16, 0.1]))
+    assert tr.ends == ("edge", "edge") and tr.z[:, 1].max() == pytest.approx(0.9, abs=1e-4)
+    assert np.ptp(np.sign(np.diff(tr.z[:, 1]))) == 2  # x increases, then decreases
+    # a closed curve: a circle, its frequency a function of x
+    prob = _synthetic(lambda U: np.stack(((U[:, 1] - 0.5) ** 2 + (U[:, 2] - 0.5) ** 2 - 0.09,
+                                          U[:, 0] - (U[:, 1] - 0.5)), axis=-1))
+    tr = _trace(prob, np.array([0.3, 0.8, 0.5]))
+    assert tr.ends == ("loop", "loop")
+    r = np.hypot(tr.z[:, 1] - 0.5, tr.z[:, 2] - 0.5)
+    np.testing.assert_allclose(r, 0.3, atol=1e-9)
+    ang = np.unwrap(np.arctan2(tr.z[:, 2] - 0.5, tr.z[:, 1] - 0.5))
+    assert abs(ang[-1] - ang[0]) == pytest.approx(2 * np.pi, abs=1e-6)  # once around
+
+
+def test_crossing_curves_are_both_traced(ring_delay_chart):
+    # curves of different modes cross in the chart: each is traced through the crossing
+    from itertools import combinations
+
+    crossings = 0
+    for c1, c2 in combinations([c for c in ring_delay_chart.curves if c.kind == "mode"], 2):
+        if c1.theta == c2.theta:
+            continue
+        xs = np.linspace(max(c1.x.min(), c2.x.min()), min(c1.x.max(), c2.x.max()), 41)[1:-1]
+        y1 = [min((p["y"] for p in ring_delay_chart.locate(c1, x=x)), default=np.nan) for x in xs]
+        y2 = [min((p["y"] for p in ring_delay_chart.locate(c2, x=x)), default=np.nan) for x in xs]
+        d = np.array(y1) - np.array(y2)
+        crossings += int(np.sum(np.sign(d[:-1]) * np.sign(d[1:]) < 0))
+    assert crossings >= 1
+    assert all(c.ends == ("edge", "edge") for c in ring_delay_chart.curves)
