@@ -111,6 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_option(g, "L", type=num)
     add_option(g, "T", type=num)
     add_option(g, "dt", type=num)
+    g.add_argument("--integrator", choices=("euler", "rk4"), default="euler",
+                   help="time-stepping scheme: the paper's modified Euler step (first order) or "
+                        "classical RK4 with cubic Hermite history (fourth order, about 4x the work "
+                        "per step; see docs/simulator-notes.md) [euler]")
     add_option(g, "seed", type=int, help=OPTIONS["seed"].help_text().replace(
         "seed of the initial perturbation and the delay noise",
         "seed of the initial perturbation, the delay noise and the per-vehicle draws of "
@@ -217,7 +221,7 @@ def config_from_args(args: argparse.Namespace):
             emergency_braking=braking, nonnegative_speed=not (linear or args.allow_negative_speed),
             perturbation=Perturbation(args.perturbation, args.speed_perturbation, args.mode),
             delay_noise=noise, seed=args.seed, save_interval=args.save_interval,
-            settle_tol=args.settle_tol, vehicle_ring=vehicle_ring,
+            settle_tol=args.settle_tol, vehicle_ring=vehicle_ring, integrator=args.integrator,
         )
     except ValueError as exc:
         raise ValueError(_with_flag(str(exc))) from None
@@ -300,7 +304,8 @@ def _text(result) -> str:
         *([f"vehicles     {_classes_line(cfg)}"] if cfg.vehicle_definition is not None else []),
         f"arrangement  {cfg.arrangement.label} x {cfg.cells} ({cfg.vehicles} vehicles, L = {cfg.L:g} m, "
         f"h = {cfg.headway:g} m, V = {result.eq_speed:g} m/s)",
-        f"run          T = {cfg.T:g} s, dt = {cfg.dt:g} s, seed {result.seed}",
+        f"run          T = {cfg.T:g} s, dt = {cfg.dt:g} s{', RK4' if cfg.integrator == 'rk4' else ''}, "
+        f"seed {result.seed}",
         f"settled      {f'yes, at {m.settling_time:.1f} s' if m.settled else 'no'} "
         f"(spread tolerance {cfg.settle_tol:g} m)",
         f"final        headway std {m.final_headway_std:.4g} m, spread {m.final_spread:.4g} m",

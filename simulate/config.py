@@ -17,7 +17,14 @@ from stability import Arrangement, PlatoonModel
 from stability.options import default
 from stability.vehicles import VehicleClass, VehicleRing
 
-__all__ = ["Perturbation", "DelayNoise", "RingConfig"]
+__all__ = ["Perturbation", "DelayNoise", "RingConfig", "INTEGRATORS", "Integrator"]
+
+#: The time-stepping schemes of the kernel: the paper's modified Euler scheme (first order, the
+#: default) and classical fourth-order Runge-Kutta with cubic Hermite history
+#: (:mod:`simulate._kernel_source`; ``docs/simulator-notes.md`` says when to use which).
+INTEGRATORS = ("euler", "rk4")
+
+Integrator = Literal["euler", "rk4"]
 
 
 @dataclass(frozen=True)
@@ -162,6 +169,11 @@ class RingConfig:
         arrangement must be ``arrangement``: the cell, whose vehicles (as drawn) repeat in every
         cell, or the whole ring (one cell). A class that sets no ``a`` gets ``a``. ``None``:
         every vehicle has the model's base law and ``a``.
+    integrator : {"euler", "rk4"}
+        The time-stepping scheme: the paper's modified Euler step (first order in ``dt``; the
+        default, whose results are the paper's), or classical RK4 with cubic Hermite
+        interpolation of the stored history (fourth order on smooth runs: growth rates and
+        amplitudes converge at ``dt = 0.1`` s; about four times the work per step).
 
     Examples
     --------
@@ -191,6 +203,7 @@ class RingConfig:
     save_interval: float | None = 1.0
     settle_tol: float = 0.1
     vehicle_ring: VehicleRing | None = None
+    integrator: Integrator = "euler"
 
     def __post_init__(self) -> None:
         self.validate()
@@ -216,6 +229,9 @@ class RingConfig:
             val = getattr(self, name)
             if not (isinstance(val, (int, float, np.floating)) and math.isfinite(val) and val > 0):
                 raise ValueError(f"require {name} > 0, got {val!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"unknown integrator {self.integrator!r}: expected one of "
+                             f"{', '.join(map(repr, INTEGRATORS))}")
         if not (math.isfinite(self.a_brake) and self.a_brake < 0):
             raise ValueError(f"require a_brake < 0 (a deceleration), got {self.a_brake!r}")
         if not self.L > self.vehicles * self.vehicle_length:
@@ -358,6 +374,8 @@ class RingConfig:
             out[k] = getattr(self, k)
         out["perturbation"] = asdict(self.perturbation)
         out["delay_noise"] = None if self.delay_noise is None else asdict(self.delay_noise)
+        if self.integrator != "euler":  # only for RK4: the keys of Euler runs (and their files) stay
+            out["integrator"] = self.integrator
         vd = self.vehicle_definition
         if vd is not None:  # only for a heterogeneous ring: older files and keys stay as they were
             laws, law_of, a = self.vehicle_laws()

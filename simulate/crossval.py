@@ -17,7 +17,12 @@ the SAME finite ring from :mod:`stability`:
 The simulator's modified Euler scheme is first order in ``dt``: its growth rate is
 ``Re lambda + C dt + O(dt^2)`` (for an undamped oscillator of frequency ``omega`` the scheme adds
 ``dt omega^2 / 4``). Each configuration is therefore run at ``dt`` and ``dt / 2`` and the rate
-is Richardson-extrapolated, ``2 s(dt/2) - s(dt)``; both raw rates are reported too.
+is Richardson-extrapolated, ``2 s(dt/2) - s(dt)``; both raw rates are reported too. With the
+RK4 integrator (``integrator="rk4"``, fourth order) the extrapolation is
+``(16 s(dt/2) - s(dt)) / 15``, and without extrapolation (``extrapolate=False``) each case is
+run once, at ``dt``, and that rate is the measurement: ``platoon-crossval --integrator rk4
+--dt 0.1 --no-extrapolation`` checks that RK4's raw rates at ``dt = 0.1`` s need no
+extrapolation.
 
 Run ``platoon-crossval`` for the table (``--quick`` for the short-ring subset the
 tests use, ``--vehicles 120`` for the paper's ring).
@@ -33,14 +38,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from stability import Arrangement, PlatoonModel, parse_arrangement
-from stability.command import CommandParser, run_command, version
+from stability.command import CommandParser, finite_float, run_command, version
 from stability.platoon import Connection
 from stability.roots import mode_roots, ring_modes
 
-from .config import Perturbation, RingConfig
+from .config import INTEGRATORS, Integrator, Perturbation, RingConfig
 from .result import SimulationResult
 from .ring import simulate_ensemble
-from .scheme import linear_ring
+from .scheme import SCHEME_ORDER, linear_ring
 
 if TYPE_CHECKING:
     from stability.vehicles import VehicleRing
@@ -51,6 +56,9 @@ __all__ = ["CrossvalCase", "GrowthComparison", "ComparisonTable", "perturbation_
 
 #: Default tolerances of the agreement: relative, and absolute near zero (1/s).
 RTOL, ATOL = 0.05, 1e-4
+
+#: Seconds between the frames the growth rates are fitted to (``platoon-crossval``).
+_FRAME_INTERVAL = 0.2
 
 
 @dataclass(frozen=True)
@@ -93,14 +101,18 @@ class GrowthComparison:
     predicted : complex
         The rightmost root predicted by :mod:`stability`, 1/s.
     measured : float
-        Richardson-extrapolated measured rate, 1/s.
+        Measured rate, 1/s: Richardson-extrapolated from ``raw``, or ``raw[0]`` without
+        extrapolation.
     raw : tuple of float
-        Measured rates at ``dt`` and ``dt / 2``.
+        Measured rates at ``dt`` and ``dt / 2`` (at ``dt`` only without extrapolation).
     dt : float
     T : float
     window : tuple of float
         Fit window, s.
     rtol, atol : float
+    integrator : {"euler", "rk4"}
+    extrapolated : bool
+        Whether ``measured`` is extrapolated (else the rate at ``dt`` itself).
     """
 
     name: str
@@ -109,12 +121,14 @@ class GrowthComparison:
     theta: float
     predicted: complex
     measured: float
-    raw: tuple[float, float]
+    raw: tuple[float, ...]
     dt: float
     T: float
     window: tuple[float, float]
     rtol: float = RTOL
     atol: float = ATOL
+    integrator: Integrator = "euler"
+    extrapolated: bool = True
 
     @property
     def error(self) -> float:
@@ -148,7 +162,8 @@ class ComparisonTable:
         """JSON-ready rows."""
         return [dict(name=r.name, vehicles=r.vehicles, mode=r.mode, theta=r.theta, predicted_re=r.predicted.real,
                      predicted_im=r.predicted.imag, measured=r.measured, raw=list(r.raw),
-                     dt=r.dt, T=r.T, relative_error=r.relative_error, agrees=r.agrees)
+                     dt=r.dt, T=r.T, relative_error=r.relative_error, agrees=r.agrees,
+                     integrator=r.integrator, extrapolated=r.extrapolated)
                 for r in self.rows]
 
 
@@ -234,7 +249,9 @@ def run_length(rate: float, lo: float = 60.0, hi: float = 1500.0, e_folds: float
 def growth_rate_comparison(cases: Sequence[CrossvalCase], amplitude: float = 1e-3,
                            rtol: float = RTOL, atol: float = ATOL,
                            fit_start: float = 1 / 3, save_interval: float = 0.2,
-                           progress: Callable[[float], None] | None = None) -> ComparisonTable:
+                           progress: Callable[[float], None] | None = None,
+                           integrator: Integrator = "euler", extrapolate: bool = True,
+                           dt: float | None = None) -> ComparisonTable:
     """Simulate every case in the linear regime and compare with the predicted rightmost root.
 
     Parameters
@@ -253,6 +270,15 @@ def growth_rate_comparison(cases: Sequence[CrossvalCase], amplitude: float = 1e-
         Stored-frame interval, s (a multiple of both steps).
     progress : callable, optional
         Called with the completed fraction (0..1) of each batch of runs.
+    integrator : {"euler", "rk4"}
+        The simulator's time-stepping scheme (:attr:`.RingConfig.integrator`).
+    extrapolate : bool
+        Run at ``dt`` and ``dt / 2`` and extrapolate with the scheme's order
+        (:data:`simulate.scheme.SCHEME_ORDER`);
+        ``False``: run at ``dt`` only and report that rate.
+    dt : float, optional
+        The (coarse) step, s; default each case's ``config.dt``. A multiple of it (and of
+        ``dt / 2`` when extrapolating) must make up ``save_interval``.
 
     Returns
     -------
@@ -265,6 +291,10 @@ def growth_rate_comparison(cases: Sequence[CrossvalCase], amplitude: float = 1e-
     >>> row.mode, row.agrees
     (2, True)
     """
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {integrator!r}: expected one of {', '.join(INTEGRATORS)}")
+    if dt is not None and not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"require dt > 0, got {dt!r}")
     plans = []
     for case in cases:
         cfg = case.config
@@ -287,17 +317,20 @@ def growth_rate_comparison(cases: Sequence[CrossvalCase], amplitude: float = 1e-
             if root.real > 0:
                 amp = min(amplitude, 0.1 * math.exp(-root.real * T))
         pert = Perturbation(amp, amp, mode=mode)
-        runs = [cfg.replace(T=T, dt=d, perturbation=pert, save_interval=save_interval).linear()
-                for d in (cfg.dt, cfg.dt / 2)]
+        step = cfg.dt if dt is None else dt
+        runs = [cfg.replace(T=T, dt=d, perturbation=pert, save_interval=save_interval,
+                            integrator=integrator).linear()
+                for d in ((step, step / 2) if extrapolate else (step,))]
         plans.append((case, mode, th, root, T, (t0, T), runs))
     results = simulate_ensemble([r for p in plans for r in p[6]], progress=progress)
     rows = []
+    per = 2 if extrapolate else 1
+    weight = 2.0 ** SCHEME_ORDER[integrator]
     for i, (case, mode, th, root, T, window, runs) in enumerate(plans):
-        coarse, fine = (fit_growth_rate(res.t, perturbation_norm(res), window) for res in results[2 * i: 2 * i + 2])
-        raw = (coarse, fine)
-        measured = 2 * raw[1] - raw[0]
+        raw = tuple(fit_growth_rate(res.t, perturbation_norm(res), window) for res in results[per * i: per * (i + 1)])
+        measured = (weight * raw[1] - raw[0]) / (weight - 1) if extrapolate else raw[0]
         rows.append(GrowthComparison(case.name, case.config.vehicles, mode, th, complex(root), measured, raw,
-                                     runs[0].dt, T, window, rtol, atol))
+                                     runs[0].dt, T, window, rtol, atol, integrator, extrapolate))
     return ComparisonTable(tuple(rows))
 
 
@@ -510,16 +543,18 @@ def heterogeneous_cases(vehicles: int = 40, quick: bool = False) -> list[Crossva
 
 
 def format_table(table: ComparisonTable) -> str:
-    """Plain-text table of the comparison."""
+    """Plain-text table of the comparison (without extrapolation: the rate at ``dt`` alone)."""
+    pairs = all(r.extrapolated for r in table.rows)
+    rates = f"{'meas dt':>12} {'meas dt/2':>12} {'extrapolated':>13}" if pairs else f"{'meas dt':>12}"
     head = (f"{'case':<26} {'M':>4} {'mode':>5} {'theta':>6} {'predicted Re':>13} {'Im':>8} "
-            f"{'meas dt':>12} {'meas dt/2':>12} {'extrapolated':>13} {'rel err':>9}  ok")
+            f"{rates} {'rel err':>9}  ok")
     lines = [head, "-" * len(head)]
     for r in table.rows:
         mode = "rand" if r.mode is None else str(r.mode)
         rel = f"{r.relative_error:9.2e}" if math.isfinite(r.relative_error) else "      inf"
+        got = (f"{r.raw[0]:12.5e} {r.raw[1]:12.5e} {r.measured:13.6e}" if pairs else f"{r.measured:12.5e}")
         lines.append(f"{r.name:<26} {r.vehicles:>4} {mode:>5} {r.theta:6.3f} {r.predicted.real:13.6e} "
-                     f"{r.predicted.imag:8.4f} {r.raw[0]:12.5e} {r.raw[1]:12.5e} {r.measured:13.6e} "
-                     f"{rel}  {'yes' if r.agrees else 'NO'}")
+                     f"{r.predicted.imag:8.4f} {got} {rel}  {'yes' if r.agrees else 'NO'}")
     return "\n".join(lines)
 
 
@@ -535,6 +570,12 @@ def build_parser() -> CommandParser:
     ap.add_argument("--heterogeneous", action="store_true",
                     help="only the heterogeneous rings (drawn drivers, FVDM/IDM CAVs with OVM HDVs, "
                          "reaction time with communication delay, a ring file); with --quick their subset")
+    ap.add_argument("--integrator", choices=INTEGRATORS, default="euler",
+                    help="the simulator's scheme: the paper's modified Euler step or RK4 [euler]")
+    ap.add_argument("--dt", type=finite_float, default=None,
+                    help="the (coarse) time step, s; a divisor of the 0.2 s frame interval [0.05]")
+    ap.add_argument("--no-extrapolation", action="store_true",
+                    help="run each case at --dt only and compare that rate (no Richardson extrapolation)")
     add_format(ap)
     add_quiet(ap)
     ap.add_argument("--force", action="store_true",
@@ -550,16 +591,25 @@ def _run(argv: Sequence[str] | None) -> int:
     args = ap.parse_args(argv)
     if args.vehicles < 8:
         ap.error(f"--vehicles {args.vehicles}: expected an integer >= 8")
+    extrapolate = not args.no_extrapolation
+    if args.dt is not None:
+        frames = _FRAME_INTERVAL / (args.dt / 2 if extrapolate else args.dt)
+        if not (args.dt > 0 and abs(frames - round(frames)) < 1e-9 * max(1.0, frames)):
+            ap.error(f"--dt {args.dt:g}: expected a step > 0 whose {'half ' if extrapolate else ''}"
+                     f"divides the {_FRAME_INTERVAL:g} s frame interval (e.g. 0.1, 0.05)")
     cases = (heterogeneous_cases(args.vehicles, args.quick) if args.heterogeneous
              else default_cases(args.vehicles, args.quick))
     # the longest runs the table can make (run_length; random starts up to 4000 s), at dt and
     # dt / 2, frames every 0.2 s
     check_workload([c.config.replace(T=4000.0 if c.mode is None else 1500.0, dt=d,
-                                     save_interval=0.2).linear()
-                    for c in cases for d in (c.config.dt, c.config.dt / 2)], force=args.force)
+                                     save_interval=_FRAME_INTERVAL, integrator=args.integrator).linear()
+                    for c in cases
+                    for d in (((args.dt or c.config.dt),) + (((args.dt or c.config.dt) / 2,) if extrapolate else ()))],
+                   force=args.force)
     progress = None if args.quiet else Progress("platoon-crossval")
     try:
-        table = growth_rate_comparison(cases, progress=progress)
+        table = growth_rate_comparison(cases, progress=progress, integrator=args.integrator,
+                                       extrapolate=extrapolate, dt=args.dt, save_interval=_FRAME_INTERVAL)
     finally:
         if progress is not None:
             progress.close()
@@ -568,8 +618,10 @@ def _run(argv: Sequence[str] | None) -> int:
         print(json.dumps({"version": version(), "rows": table.to_dicts()}, indent=1))
     else:
         print(format_table(table))
+        how = "extrapolated" if extrapolate else "not extrapolated"
         print(f"\n{sum(r.agrees for r in table.rows)}/{len(table.rows)} within "
-              f"{RTOL:.0%} (or {ATOL:g} 1/s near zero); a = per case, h = 22 m, exact delays")
+              f"{RTOL:.0%} (or {ATOL:g} 1/s near zero); a = per case, h = 22 m, exact delays; "
+              f"{args.integrator}, {how}")
     return 0 if table.all_agree else 1
 
 

@@ -51,6 +51,11 @@ _opts = dict(cache={cache}, nogil=True, error_model="numpy")
 f = _nb.njit(**_opts)(f)
 split = _nb.njit(**_opts)(split_lag)
 lagged = _nb.njit(**_opts)(lagged)
+hermite = _nb.njit(**_opts)(hermite)
+hermite_place = _nb.njit(**_opts)(hermite_place)
+hermite_lagged = _nb.njit(**_opts)(hermite_lagged)
+hermite_rows = _nb.njit(**_opts)(hermite_rows)
+run_one_rk4 = _nb.njit(**_opts)(run_one_rk4)
 run_one = _nb.njit(**_opts)(run_one)
 prange = _nb.prange
 batch_parallel = _nb.njit(parallel=True, **_opts)(batch_parallel)
@@ -151,7 +156,8 @@ def _in_memory(scalar: Callable | None, jit: bool, table: LawTable | None = None
         for name, law in laws.items():
             ns[name] = numba.njit(**opts)(law)
         ns["f"] = numba.njit(**opts)(ns["f"])
-        for fn in ("lagged", "run_one", "batch_serial"):
+        for fn in ("lagged", "hermite", "hermite_place", "hermite_lagged", "hermite_rows", "run_one", "run_one_rk4",
+                   "batch_serial"):
             ns[fn] = numba.njit(**opts)(ns[fn])
         ns["split"] = numba.njit(**opts)(ns["split_lag"])
         ns["prange"] = numba.prange

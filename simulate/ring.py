@@ -10,10 +10,13 @@ Each vehicle's acceleration is the shared model's weighted sum (:meth:`stability
 modifications (emergency braking when the current headway is below ``h_m``, else the cap
 ``min(acc, a_m)``) and the modified Euler step ``v += acc dt; x += (v_old + v_new)/2 dt`` with
 ``v >= 0``. Delayed states are read from a stored history by linear interpolation between steps.
+With ``RingConfig(integrator="rk4")`` the step is classical RK4 instead, every stage with the
+modifications on its own state, and delayed states are cubic Hermite interpolants of the stored
+positions, speeds and accelerations (:mod:`simulate._kernel_source`).
 Before ``t = 0`` every vehicle is taken to have driven at its initial speed
 (``x(t) = x(0) + v(0) t``), so an equilibrium start is a steady state for every model.
 
-Runs with the same base law, vehicle count, ``T``, ``dt`` and save interval are advanced
+Runs with the same base law, integrator, vehicle count, ``T``, ``dt`` and save interval are advanced
 together along a batch axis (:func:`simulate_ensemble`); each run's arithmetic is independent of
 the batch, so per-run results are identical to separate runs.
 """
@@ -33,6 +36,7 @@ import sympy as sp
 from stability import equilibrium
 from stability.vehicles import vehicle_values
 
+from ._kernel_source import EULER, RK4
 from ._laws import LawTable, law_table
 from .config import Perturbation, RingConfig  # noqa: F401 (Perturbation: in a doctest)
 from .kernel import make_kernel, sp_key, split_lag
@@ -180,12 +184,31 @@ def initial_state(config: RingConfig, seed: int | None = None) -> tuple[Equilibr
     return eq, x0, v0
 
 
-def _plan(config: RingConfig) -> _Plan:
+def _start_state(config: RingConfig, start: tuple[Any, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """A given initial state, checked: ``vehicles`` finite positions (increasing around the ring,
+    each at least a vehicle length behind the one ahead) and finite speeds."""
+    M = config.vehicles
+    x0, v0 = (np.array(s, dtype=float).reshape(-1) for s in start)
+    if x0.shape != (M,) or v0.shape != (M,):
+        raise ValueError(f"the start state must give {M} positions and {M} speeds, got {x0.size} and {v0.size}")
+    if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(v0))):
+        raise ValueError("the start state is not finite")
+    h0 = ring_headways(x0, config.L)
+    worst = int(np.argmin(h0))
+    if not h0[worst] >= config.vehicle_length:
+        raise ValueError(f"overlapping vehicles in the start state: vehicle {worst} is {h0[worst]:.4g} m behind "
+                         f"the one ahead, less than the vehicle length {config.vehicle_length:g} m")
+    return x0, v0
+
+
+def _plan(config: RingConfig, given: tuple[Any, Any] | None = None) -> _Plan:
     model, M, dt = config.model, config.vehicles, config.dt
     seed = config.seed
     if seed is None:
         seed = int(cast(int, np.random.SeedSequence().entropy) % (2**63))
     eq, x0, v0 = initial_state(config, seed)
+    if given is not None:  # the steady state of the configuration, the state given
+        x0, v0 = _start_state(config, given)
     eq_h = np.tile(eq.headways, config.cells)
 
     headway_target = model.delay_target == "headway"
@@ -311,6 +334,9 @@ def _run_group(plans: list[_Plan], backend: Backend,
     K = 1 if max(p.lag_steps for p in plans) == 0 else max(p.lag_steps for p in plans) + 1
     hx = np.empty((B, K, M))
     hv = np.empty((B, K, M))
+    rk4 = cfg0.integrator == "rk4"
+    # RK4 keeps the accelerations too (the Hermite derivatives of the speeds): 0 before t = 0
+    ha = np.zeros((B, K, M) if rk4 else (B, 1, 1))
     for b, p in enumerate(plans):
         for g in range(-(K - 1), 1):
             hx[b, g % K] = p.x0 + p.v0 * (g * dt)
@@ -364,7 +390,7 @@ def _run_group(plans: list[_Plan], backend: Backend,
             noise = np.stack([s.block(g, n, width) for s in streams])
         else:
             noise = np.zeros((B, 1, 1))
-        kernel(hx, hv, g, n, g + n == N, *args, noise, has_noise, S, out_x, out_v, 0,
+        kernel(hx, hv, ha, RK4 if rk4 else EULER, g, n, g + n == N, *args, noise, has_noise, S, out_x, out_v, 0,
                window.start, window.every, tail_v, BRAKE_GAP, STOP_SPEED,
                last_brake, prev_coll, counters, extremes, acc, DX, DV)
         g += n
@@ -425,11 +451,12 @@ def simulate_ensemble(
     configs: Sequence[RingConfig],
     backend: Backend = "numba",
     progress: Callable[[float], None] | None = None,
+    starts: Sequence[tuple[Any, Any] | None] | None = None,
 ) -> list[SimulationResult]:
     """Run many configurations, advanced together along a batch axis.
 
-    Runs sharing the base law (or the structures of their vehicles' laws), vehicle count,
-    ``T``, ``dt`` and save interval form one batch
+    Runs sharing the base law (or the structures of their vehicles' laws), the integrator,
+    vehicle count, ``T``, ``dt`` and save interval form one batch
     (parallel over runs); arrangements, connections, delays, seeds and every other parameter
     may differ within a batch. Each result equals that of :func:`simulate` on its own.
     Stored frames cost ``16 * vehicles`` bytes per frame and run: for large ensembles use
@@ -442,6 +469,11 @@ def simulate_ensemble(
         Compiled kernel, or the same source as plain Python (slow; for checks).
     progress : callable, optional
         Called with the completed fraction (0..1) of each batch.
+    starts : sequence of (positions, speeds) or None, optional
+        Per run, an initial state to start from instead of the configuration's perturbed
+        steady state (e.g. the final state of another run: :attr:`.SimulationResult.final_x`,
+        ``final_v``); before ``t = 0`` the vehicles drive at these speeds. ``None`` entries
+        (and ``starts=None``) keep the configuration's start.
 
     Examples
     --------
@@ -453,10 +485,13 @@ def simulate_ensemble(
     configs = list(configs)
     if backend not in ("numba", "python"):
         raise ValueError(f"unknown backend {backend!r}: expected 'numba' or 'python'")
-    plans = [_plan(c) for c in configs]
+    given = [None] * len(configs) if starts is None else list(starts)
+    if len(given) != len(configs):
+        raise ValueError(f"{len(given)} start states for {len(configs)} configurations")
+    plans = [_plan(c, st) for c, st in zip(configs, given)]
     groups: dict[tuple[Any, ...], list[int]] = {}
     for idx, c in enumerate(configs):
-        key = (_kernel_key(plans[idx]), c.vehicles, c.steps, float(c.dt), c.save_every)
+        key = (_kernel_key(plans[idx]), c.integrator, c.vehicles, c.steps, float(c.dt), c.save_every)
         groups.setdefault(key, []).append(idx)
     out: list[SimulationResult | None] = [None] * len(configs)
     for idxs in groups.values():
@@ -469,6 +504,7 @@ def simulate(
     config: RingConfig | None = None,
     backend: Backend = "numba",
     progress: Callable[[float], None] | None = None,
+    start: tuple[Any, Any] | None = None,
 ) -> SimulationResult:
     """Run one ring-road experiment.
 
@@ -479,6 +515,9 @@ def simulate(
     backend : {"numba", "python"}
     progress : callable, optional
         Called with the completed fraction (0..1).
+    start : (positions, speeds), optional
+        Start from this state instead of the perturbed steady state (see
+        :func:`simulate_ensemble`).
 
     Examples
     --------
@@ -488,7 +527,7 @@ def simulate(
     >>> res.x.shape, res.metrics.collisions
     ((21, 120), 0)
     """
-    return simulate_ensemble([config or RingConfig()], backend=backend, progress=progress)[0]
+    return simulate_ensemble([config or RingConfig()], backend=backend, progress=progress, starts=[start])[0]
 
 
 def grid(base: RingConfig, **values: Sequence[Any]) -> list[RingConfig]:

@@ -67,10 +67,29 @@ s although its fastest mode, ``3.55`` rad/s, and its smallest margin, ``0.0034``
 fail that test at every ``dt`` above ``0.0011`` s). Interpolated (fractional-step) delays add
 an error of second order, left out.
 
+**RK4** (``RingConfig(integrator="rk4")``). One classical Runge-Kutta step multiplies a mode
+``exp(lambda t)`` of a linear equation without delays by ``R(lambda dt)``,
+``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24``; it is stable where ``|R(lambda dt)| < 1`` (the
+real axis down to ``-2.785``, the imaginary axis up to ``+-2.828``). :func:`step_limit` asks
+that of both roots of ``lambda^2 + c lambda + k = 0`` at the bounds ``(c_max, k_max)`` and
+``(c_min, k_max)`` and of ``lambda = -c_max``: the OVM ring at ``dt = 0.1`` s is stable up to
+``a = 27.8`` 1/s (Euler: 20). The scheme's growth rate of the mode is ``log R(lambda dt) / dt``,
+so the shift is ``delta = log R(lambda dt) / dt - lambda = -dt^4 lambda^5 / 120 + O(dt^5)``
+(:func:`rk4_shift`; exact for an equation without delays, where ``lambda`` is an eigenvalue of
+the first-order system). For a weakly damped mode ``lambda = -sigma + i omega`` its real part is
+``dt^4 sigma omega^4 / 24 - dt^5 omega^6 / 144``: four orders of ``dt omega`` below Euler's and
+mostly damping: on the reaction-time OVM below at ``dt = 0.1`` s every mode's ``|Re delta|``
+is below ``1e-3`` of its margin (Euler's bias at that step reaches 0.7 1/s). The Hermite
+interpolation of delayed states adds an error of the same order, left out here; the simulated
+mode rates of that ring at ``dt = 0.1`` s agree with the engine's roots to ``1e-5`` 1/s
+(``tests/test_simulate_integrator.py``).
+
 Examples
 --------
 >>> scheme_is_stable(c=0.6, k=0.6 * 1.047, dt=0.1), scheme_is_stable(c=25.0, k=26.0, dt=0.1)
 (True, False)
+>>> scheme_is_stable(c=25.0, k=26.0, dt=0.1, integrator="rk4")
+True
 """
 
 from __future__ import annotations
@@ -85,27 +104,68 @@ from stability import equilibrium
 from stability.equilibrium import term_headways
 from stability.vehicles import vehicle_values
 
-from .config import RingConfig
+from .config import INTEGRATORS, Integrator, RingConfig
 
 if TYPE_CHECKING:
     from stability import LinearRing
 
 __all__ = ["scheme_is_stable", "StepLimit", "step_limit", "GrowthBias", "growth_bias", "scheme_shift", "linear_ring",
-           "MAX_BIAS_MODES"]
+           "MAX_BIAS_MODES", "rk4_factor", "rk4_shift", "SCHEME_ORDER"]
+
+#: Order in ``dt`` of each integrator's error (of its growth-rate shift).
+SCHEME_ORDER = {"euler": 1, "rk4": 4}
 
 #: At most this many Fourier modes (evenly spaced, both ends kept) enter :func:`growth_bias`.
 MAX_BIAS_MODES = 128
 
 
-def scheme_is_stable(c: float, k: float, dt: float) -> bool:
-    """Whether the modified Euler step is stable on ``x'' = -c x' - k x`` (``c dt < 2`` and
-    ``k dt < 2 c``; see the module docstring).
+def rk4_factor(z: complex | np.ndarray) -> complex | np.ndarray:
+    """``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24``: one RK4 step's factor on ``y' = lambda y``,
+    ``z = lambda dt``.
+
+    Examples
+    --------
+    >>> round(abs(rk4_factor(2.8284271247j)), 9)    # the edge on the imaginary axis
+    1.0
+    """
+    return 1 + z * (1 + z * (0.5 + z * (1 / 6 + z / 24)))
+
+
+def rk4_shift(lam: complex, dt: float) -> complex:
+    """The RK4 step's shift of the root ``lam``: ``log R(lam dt) / dt - lam`` (see the module
+    docstring; the branch of the logarithm nearest ``lam dt``).
+
+    Examples
+    --------
+    >>> d = rk4_shift(-0.05 + 1.0j, 0.1)
+    >>> round(d.real / (0.1**4 * 0.05 / 24 - 0.1**5 / 144), 2)   # the weakly damped mode's leading terms
+    1.0
+    """
+    z = complex(lam) * dt
+    return complex(np.log(complex(rk4_factor(z)) * np.exp(-z)) / dt)
+
+
+def _rk4_oscillator_stable(c: float, k: float, dt: float) -> bool:
+    roots = np.roots([1.0, c, k]) if k != 0 else np.array([-c, 0.0])
+    return all(r == 0 or abs(complex(rk4_factor(complex(r) * dt))) < 1.0 for r in roots)
+
+
+def scheme_is_stable(c: float, k: float, dt: float, integrator: Integrator = "euler") -> bool:
+    """Whether the integrator's step is stable on ``x'' = -c x' - k x``: for the modified Euler
+    step ``c dt < 2`` and ``k dt < 2 c``; for RK4 ``|R(lambda dt)| < 1`` at both roots (see
+    the module docstring).
 
     Examples
     --------
     >>> [scheme_is_stable(a, a * 1.047, 0.1) for a in (0.6, 19.9, 20.1)]
     [True, True, False]
+    >>> [scheme_is_stable(a, 0.0, 0.1, "rk4") for a in (27.8, 27.9)]
+    [True, False]
     """
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {integrator!r}: expected one of {', '.join(INTEGRATORS)}")
+    if integrator == "rk4":
+        return _rk4_oscillator_stable(c, k, dt)
     return bool(c * dt < 2.0 and k * dt < 2.0 * c)
 
 
@@ -123,12 +183,15 @@ class StepLimit:
         ``c_min``, 1/s: the smallest (long waves).
     stiffness : float
         ``k_max``, 1/s^2: the largest stiffness.
+    integrator : {"euler", "rk4"}
+        The scheme the limit is for (the ratios are the Euler scheme's).
     """
 
     dt: float
     damping: float
     min_damping: float
     stiffness: float
+    integrator: Integrator = "euler"
 
     @property
     def damping_ratio(self) -> float:
@@ -142,14 +205,33 @@ class StepLimit:
             return 0.0
         return self.stiffness * self.dt / (2.0 * self.min_damping)
 
+    def _rk4_stable_at(self, dt: float) -> bool:
+        """RK4 on the bounding oscillators ``(c_max, k_max)``, ``(c_min, k_max)`` and ``-c_max``."""
+        c_lo = max(self.min_damping, 0.0)
+        return (_rk4_oscillator_stable(self.damping, self.stiffness, dt)
+                and _rk4_oscillator_stable(c_lo, self.stiffness, dt)
+                and _rk4_oscillator_stable(self.damping, 0.0, dt))
+
     @property
     def stable(self) -> bool:
-        """Both ratios below 1."""
+        """Euler: both ratios below 1; RK4: every bounding root inside its stability region."""
+        if self.integrator == "rk4":
+            return self._rk4_stable_at(self.dt)
         return self.damping_ratio < 1.0 and self.stiffness_ratio < 1.0
 
     @property
     def max_dt(self) -> float:
         """The largest stable step, s (``inf`` when nothing limits it)."""
+        if self.integrator == "rk4":
+            if self.damping <= 0 and self.stiffness <= 0:
+                return math.inf
+            lo, hi = 0.0, 2.8 / max(self.damping, math.sqrt(max(self.stiffness, 0.0)), 1e-300)
+            while self._rk4_stable_at(hi):
+                lo, hi = hi, 2 * hi
+            for _ in range(60):  # bisection of the stable/unstable edge
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if self._rk4_stable_at(mid) else (lo, mid)
+            return lo
         lims = [2.0 / self.damping] if self.damping > 0 else []
         if self.min_damping > 0 and self.stiffness > 0:
             lims.append(2.0 * self.min_damping / self.stiffness)
@@ -157,6 +239,10 @@ class StepLimit:
 
     def message(self) -> str:
         """One line: which limit the step exceeds and the largest stable step."""
+        if self.integrator == "rk4":
+            return (f"time step dt = {self.dt:g} s is beyond RK4's stability limit (|R(lambda dt)| >= 1 "
+                    f"for damping up to {self.damping:.3g} 1/s and stiffness up to {self.stiffness:.3g} "
+                    f"1/s^2); the numerical error grows every step: use dt < {self.max_dt:.3g} s")
         if self.damping_ratio >= 1.0:
             what = (f"c dt = {2 * self.damping_ratio:.3g} >= 2 (damping c = {self.damping:.3g} 1/s, "
                     "|f_v| + 2 f_dv: a for the OVM)")
@@ -177,6 +263,8 @@ def step_limit(config: RingConfig) -> StepLimit:
     (25.0, False, 0.08)
     >>> step_limit(RingConfig()).stable
     True
+    >>> round(step_limit(RingConfig(a=25.0, integrator="rk4")).max_dt, 4)
+    0.1114
     """
     model, arr = config.model, config.arrangement
     vd = config.vehicle_definition
@@ -197,7 +285,7 @@ def step_limit(config: RingConfig) -> StepLimit:
         c_max = max(c_max, float((2 * np.abs(w * fdv) / g).sum()) + own_v)
         c_min = min(c_min, own_v)
         k_max = max(k_max, float((2 * np.abs(w * fh) / g).sum()))
-    return StepLimit(float(config.dt), c_max, c_min, k_max)
+    return StepLimit(float(config.dt), c_max, c_min, k_max, config.integrator)
 
 
 @dataclass(frozen=True)
@@ -213,13 +301,16 @@ class GrowthBias:
     roots : ndarray of complex
         Rightmost characteristic root of each mode, 1/s (the translation root excluded).
     shift : ndarray of complex
-        First-order shift of each root by the scheme, 1/s (see the module docstring).
+        Shift of each root by the scheme, 1/s (see the module docstring): Euler's first-order
+        one, or RK4's ``log R(lambda dt) / dt - lambda``.
+    integrator : {"euler", "rk4"}
     """
 
     dt: float
     theta: np.ndarray
     roots: np.ndarray
     shift: np.ndarray
+    integrator: Integrator = "euler"
 
     @property
     def bias(self) -> np.ndarray:
@@ -251,17 +342,20 @@ class GrowthBias:
 
     @property
     def max_dt(self) -> float:
-        """The step (s) at which the first mode's bias reaches its margin, to first order
-        (``inf`` if none can)."""
-        rate = self.bias / self.dt  # the shift is proportional to dt
-        ok = (self.margin > 0) & (rate > 0)
-        return float(np.min(self.margin[ok] / rate[ok])) if ok.any() else math.inf
+        """The step (s) at which the first mode's bias reaches its margin, to leading order
+        (the bias grows like ``dt`` for Euler, ``dt^4`` for RK4; ``inf`` if none can)."""
+        p = SCHEME_ORDER[self.integrator]
+        ok = (self.margin > 0) & (self.bias > 0)
+        if not ok.any():
+            return math.inf
+        return float(np.min(self.dt * (self.margin[ok] / self.bias[ok]) ** (1.0 / p)))
 
     def message(self) -> str:
         """One line: the mode most at risk, its bias and margin, and the step that avoids it."""
         ratio = np.where(self.margin > 0, self.bias / np.where(self.margin > 0, self.margin, 1.0), -np.inf)
         i = int(np.argmax(ratio))
-        return (f"time step dt = {self.dt:g} s: the scheme's growth-rate bias (about dt omega^2/4) "
+        what = "about dt omega^2/4" if self.integrator == "euler" else "RK4: log R(lambda dt)/dt - lambda"
+        return (f"time step dt = {self.dt:g} s: the scheme's growth-rate bias ({what}) "
                 f"{self.bias[i]:.3g} 1/s exceeds the stability margin {self.margin[i]:.3g} 1/s of mode "
                 f"theta = {self.theta[i]:.3g} (omega = {abs(self.roots[i].imag):.3g} rad/s; "
                 f"{int(self.at_risk.sum())} of {self.theta.size} modes): whether the run settles may "
@@ -314,7 +408,7 @@ def linear_ring(config: RingConfig) -> tuple[LinearRing, float]:
 
 def growth_bias(config: RingConfig) -> GrowthBias:
     """The rightmost root of every Fourier mode of a run's ring, from :mod:`stability`, and the
-    scheme's shift of each (see the module docstring).
+    shift of each by the run's scheme (``config.integrator``; see the module docstring).
 
     The ring's modes (:func:`stability.ring_modes` of its cells; at most
     :data:`MAX_BIAS_MODES` of them, evenly spaced) at the run's headway and sensitivity, exact
@@ -330,6 +424,8 @@ def growth_bias(config: RingConfig) -> GrowthBias:
     (True, True, 0.0207)
     >>> growth_bias(cfg.replace(dt=0.01)).verdict_may_depend_on_dt
     False
+    >>> growth_bias(cfg.replace(dt=0.1, integrator="rk4")).verdict_may_depend_on_dt
+    False
     """
     from stability import ring_modes, spectrum
 
@@ -341,6 +437,9 @@ def growth_bias(config: RingConfig) -> GrowthBias:
     roots = np.asarray(spectrum(ring, h, a, theta).values, dtype=complex)
     keep = np.isfinite(roots)  # a mode without a root found
     theta, roots = theta[keep], roots[keep]
-    shift = np.array([scheme_shift(ring, lam, th, h, a, config.dt) for lam, th in zip(roots, theta)],
-                     dtype=complex)
-    return GrowthBias(float(config.dt), theta, roots, shift)
+    if config.integrator == "rk4":
+        shift = np.array([rk4_shift(lam, config.dt) for lam in roots], dtype=complex)
+    else:
+        shift = np.array([scheme_shift(ring, lam, th, h, a, config.dt) for lam, th in zip(roots, theta)],
+                         dtype=complex)
+    return GrowthBias(float(config.dt), theta, roots, shift, config.integrator)
