@@ -11,7 +11,7 @@ vehicles of the headway deviations, its largest value in the window), the smalle
 largest speed, half their difference (the speed amplitude), the jams at the end. Close to a
 boundary the wave settles slowly (its rate vanishes there), so a run whose wave is still
 growing, or a wave still decaying, is continued for another ``step_time`` from its own final
-state, up to ``max_time`` seconds in all (:attr:`BranchPoint.converged`): the wave is settled
+state, up to ``max_time`` seconds in all (``BranchPoint.converged``): the wave is settled
 when the largest headway spread of the window's first quarter and of its last differ by less
 than ``drift_tol`` (relative), or when it is below ``wave_tol`` and shrinking.
 
@@ -244,7 +244,7 @@ class BranchPoint:
     headway_spread, speed_min, speed_max, speed_amplitude, mean_speed, drift : float
         :func:`wave_measures` over the run's last window.
     jams : int or None
-        Jams at the run's end (:attr:`.Summary.jams`).
+        Jams at the run's end (``Summary.jams``, :class:`.Summary`).
     braking_events, collisions : int
         Emergency-braking episodes and collision onsets in the run.
     finite : bool

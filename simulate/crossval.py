@@ -271,7 +271,7 @@ def growth_rate_comparison(cases: Sequence[CrossvalCase], amplitude: float = 1e-
     progress : callable, optional
         Called with the completed fraction (0..1) of each batch of runs.
     integrator : {"euler", "rk4"}
-        The simulator's time-stepping scheme (:attr:`.RingConfig.integrator`).
+        The simulator's time-stepping scheme (``RingConfig.integrator``).
     extrapolate : bool
         Run at ``dt`` and ``dt / 2`` and extrapolate with the scheme's order
         (:data:`simulate.scheme.SCHEME_ORDER`);

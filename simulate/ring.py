@@ -471,7 +471,7 @@ def simulate_ensemble(
         Called with the completed fraction (0..1) of each batch.
     starts : sequence of (positions, speeds) or None, optional
         Per run, an initial state to start from instead of the configuration's perturbed
-        steady state (e.g. the final state of another run: :attr:`.SimulationResult.final_x`,
+        steady state (e.g. the final state of another run: ``SimulationResult.final_x``,
         ``final_v``); before ``t = 0`` the vehicles drive at these speeds. ``None`` entries
         (and ``starts=None``) keep the configuration's start.
 
