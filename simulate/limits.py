@@ -5,7 +5,8 @@ vehicle-steps it advances:
 
 * stored frames: positions and speeds, and the headways derived from them for figures, files
   and summaries: 24 bytes per vehicle and frame;
-* the history ring buffer of the longest delay: 16 bytes per vehicle and step of lag;
+* the history ring buffer of the longest delay: 16 bytes per vehicle and step of lag (24 with
+  the RK4 integrator, which keeps the accelerations too);
 * delay-noise blocks (stochastic delays only): 8 bytes per link and step of a 500-step block;
 * the vehicle laws' tables, built in Python: about 1 KiB per vehicle;
 * the last window's speed samples (:func:`~simulate.metrics.last_window`): 8 bytes per vehicle
@@ -122,9 +123,10 @@ def estimate_workload(configs: RingConfig | Iterable[RingConfig]) -> Workload:
         vehicles, steps, frames = max(vehicles, M), max(steps, N), max(frames, F)
         vsteps += M * N
         frame_total += fb
-        history_total += 16 * M * K
+        hb = (24 if c.integrator == "rk4" else 16) * M * K  # RK4 also keeps the accelerations
+        history_total += hb
         window = last_window(float(c.T), float(c.dt)).samples
-        total += fb + 16 * M * K + 8 * links * _BLOCK + _PER_VEHICLE * M + 8 * M * window
+        total += fb + hb + 8 * links * _BLOCK + _PER_VEHICLE * M + 8 * M * window
     return Workload(runs, vehicles, steps, frames, vsteps, total, frame_total, history_total)
 
 

@@ -350,4 +350,5 @@ def _config_from(d: dict[str, Any], path: str | Path) -> RingConfig:
                                  "vehicle_length", "cap_acceleration", "emergency_braking",
                                  "nonnegative_speed", "seed", "save_interval", "settle_tol")}
     return RingConfig(model=model, arrangement=parse_arrangement(d["arrangement"]),
-                      perturbation=Perturbation(**d["perturbation"]), delay_noise=noise, **scalars)
+                      perturbation=Perturbation(**d["perturbation"]), delay_noise=noise,
+                      integrator=d.get("integrator", "euler"), **scalars)  # (the key only for RK4 runs)

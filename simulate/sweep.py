@@ -106,6 +106,8 @@ _PARAMETERS: dict[str, Parameter] = {
                            minimum=0, finite=False),
     "settle_tol": _p("settle_tol", float, 0.1, "m", "headway spread tolerance of 'settled'",
                      minimum=0, exclusive=True),
+    "integrator": _p("integrator", str, "euler", None, "time integrator (the paper's modified Euler, or RK4)",
+                     choices=("euler", "rk4")),
 }
 
 _VARIABLES = [
@@ -172,7 +174,8 @@ class SimulationTask(PlatoonSweepTask):
     ``reaction_delay``, ``a`` (0.6), ``h`` (22) or ``L``, ``vehicles`` (120), ``T`` (4000),
     ``dt``, ``seed`` (0), ``a_max``, ``a_brake``, ``tau_safe``, ``vehicle_length``,
     ``perturbation``, ``speed_perturbation``, ``mode``, ``delay_noise``, ``delay_noise_scale``,
-    ``delay_noise_hold``, ``settle_tol``; fixed only: ``delay_target``, ``cap_acceleration``,
+    ``delay_noise_hold``, ``settle_tol``, ``integrator`` ("euler"); fixed only: ``delay_target``,
+    ``cap_acceleration``,
     ``emergency_braking``, ``nonnegative_speed``.
 
     Examples
@@ -331,6 +334,7 @@ class SimulationTask(PlatoonSweepTask):
             emergency_braking=pt["emergency_braking"], nonnegative_speed=pt["nonnegative_speed"],
             perturbation=Perturbation(pt["perturbation"], pt["speed_perturbation"], pt["mode"]),
             delay_noise=noise, seed=pt["seed"], save_interval=None, settle_tol=pt["settle_tol"],
+            integrator=pt["integrator"],
         )
 
     def evaluate(self, grid: Grid, indices: Iterable[int]) -> dict[str, np.ndarray]:

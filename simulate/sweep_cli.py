@@ -84,6 +84,7 @@ _SIMULATE: list[_Row] = [
     ("--a-brake", "a_brake", float, "emergency braking a_b, m/s^2 (negative: write --a-brake=-9,-8)"),
     ("--tau-safe", "tau_safe", float, "safety time headway of h_m, s"),
     ("--length", "vehicle_length", float, "vehicle length l, m"),
+    ("--integrator", "integrator", str, "time integrator(s): euler (the paper's modified Euler), rk4"),
     ("--settle-tol", "settle_tol", float, "headway spread tolerance for 'settled', m"),
 ]
 

@@ -815,7 +815,7 @@ def vehicle_ring(arrangement: Arrangement | None, base: str = "ovm", base_params
 
 @dataclass(frozen=True)
 class VehicleSpec:
-    """Heterogeneous vehicles as the command line gives them (:func:`vehicle_ring`), for sweeps
+    """Heterogeneous vehicles as the command line gives them (:func:`~stability.vehicles.vehicle_ring`), for sweeps
     (``platoon-sweep``): the items, kept as text, so that each point builds its own ring.
 
     Parameters

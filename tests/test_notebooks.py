@@ -20,7 +20,8 @@ pytest.importorskip("ipykernel")
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
-TUTORIALS = {"quickstart", "theorems", "delays", "mixed_autonomy", "reproduction", "other_models"}
+TUTORIALS = {"quickstart", "theorems", "delays", "mixed_autonomy", "reproduction", "other_models",
+             "beyond_linear_stability"}
 IDS = [p.stem for p in NOTEBOOKS]
 
 

@@ -16,6 +16,8 @@ def test_estimates_count_steps_frames_and_history():
     assert w.history_bytes == 16 * 120 * 1  # no delay: the current state only
     delayed = estimate_workload(RingConfig(PlatoonModel("twoway", delay=1.6), Arrangement.uniform(4)))
     assert delayed.history_bytes == 16 * 120 * 17  # 16 steps of lag, plus the current one
+    rk4 = estimate_workload(RingConfig(PlatoonModel("twoway", delay=1.6), Arrangement.uniform(4), integrator="rk4"))
+    assert rk4.history_bytes == 24 * 120 * 17 and rk4.bytes - delayed.bytes == 8 * 120 * 17  # accelerations too
     noisy = estimate_workload(RingConfig(PlatoonModel("twoway", delay=0.6), Arrangement.uniform(4),
                                          delay_noise=DelayNoise()))
     assert noisy.bytes > delayed.bytes

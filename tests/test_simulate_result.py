@@ -46,6 +46,8 @@ CONFIGS = {
     "tanh-linear": dict(model=PlatoonModel("front", base=ovm(TanhOVF()), delay=0.5),
                         arrangement=Arrangement.uniform(3), vehicles=24, L=600.0, T=6.0,
                         cap_acceleration=False, emergency_braking=False, nonnegative_speed=False),
+    "rk4-delay": dict(model=PlatoonModel("twoway", delay=0.35), arrangement=Arrangement.uniform(4),
+                      vehicles=20, L=440.0, T=6.0, integrator="rk4"),
     "own-law": dict(model=PlatoonModel("ovm", base=model_from_expression(
         "a*(V(h) - v) + k*dv", {"k": 0.123456789012345678}, name="mine",
         ovf={"kind": "cosine", "h_s": 6.0, "h_f": 40.0, "v_f": 22.0})), vehicles=20, L=440.0, T=5.0),
@@ -59,7 +61,7 @@ def test_save_load_round_trip_every_field(tmp_path, name):
     back = SimulationResult.load(path)
     assert_same_result(run, back)
     # the rebuilt configuration runs the same simulation
-    if name in ("defaults", "idm-reaction"):
+    if name in ("defaults", "idm-reaction", "rk4-delay"):
         again = simulate(back.config.replace(seed=back.seed))
         np.testing.assert_array_equal(again.x, run.x)
     # given the configuration, it is used (and checked)

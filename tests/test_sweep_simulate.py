@@ -99,6 +99,17 @@ def test_points_equal_ringsim_runs_with_their_seed():
     assert ds["final_spread"].sel(seed=3).values.tolist() != ds["final_spread"].sel(seed=11).values.tolist()
 
 
+def test_integrator_axis_equals_ringsim_runs():
+    ds = simulation_sweep(workers=1, connection="twoway", N=4, delay=0.3, integrator=["euler", "rk4"],
+                          vehicles=20, T=30.0, seed=2).dataset
+    for integ in ("euler", "rk4"):
+        args = ringsim_parser().parse_args(["--model", "twoway", "--N", "4", "--delay", "0.3", "--seed", "2",
+                                            "--vehicles", "20", "--L", "440", "--T", "30", "--integrator", integ])
+        m = simulate(config_from_args(args).replace(save_interval=None)).metrics
+        assert float(ds["final_spread"].sel(integrator=integ)) == m.final_spread
+    assert float(ds["final_spread"].sel(integrator="euler")) != float(ds["final_spread"].sel(integrator="rk4"))
+
+
 class Stop(Exception):
     pass
 
