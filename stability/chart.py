@@ -1828,11 +1828,9 @@ def stability_chart(model: PlatoonModel, arrangement: Arrangement, x: str, y: st
     if not (math.isfinite(a) and a > 0):
         raise ValueError(f"sensitivity a must be > 0, got {a:g}")
     if ring_vehicles is not None:
-        if isinstance(ring_vehicles, bool) or int(ring_vehicles) != ring_vehicles or ring_vehicles < 1:
-            raise ValueError(f"ring vehicles M must be a positive integer, got {ring_vehicles!r}")
-        if ring_vehicles % arrangement.size:
-            raise ValueError(f"ring vehicles M={ring_vehicles} is not a multiple of the cell size "
-                             f"{arrangement.size} (arrangement {arrangement.label})")
+        from .maps import ring_cells
+
+        ring_cells(ring_vehicles, arrangement)
     if "h" not in (xn, yn):
         from .maps import check_headways
 

@@ -255,9 +255,10 @@ def solve_for(parameter: str, model: PlatoonModel, arrangement: Arrangement | No
                              "ring_vehicles": ring_vehicles}
     if parameter == "N":
         return _solve_N(model, h, float(a), ring_vehicles, (int(lo), int(hi)), method, theta_points, given, progress)  # type: ignore[arg-type]
-    if ring_vehicles is not None and ring_vehicles % arrangement.size:
-        raise ValueError(f"ring vehicles M={ring_vehicles} is not a multiple of the cell size {arrangement.size} "
-                         f"(arrangement {arrangement.label})")
+    if ring_vehicles is not None:
+        from .maps import ring_cells
+
+        ring_cells(ring_vehicles, arrangement)
     if parameter == "a":
         return _solve_a(model, arrangement, h, ring_vehicles, (float(lo), float(hi)), method, theta_points, given)
     return _solve_slice(parameter, model, arrangement, h, float(a), ring_vehicles, (float(lo), float(hi)),  # type: ignore[arg-type]

@@ -672,9 +672,9 @@ def hopf_point(model: PlatoonModel, arrangement: Arrangement, h: float, a: float
     if ring_vehicles is not None:
         if cells is not None:
             raise ValueError("give either cells or ring_vehicles, not both")
-        if isinstance(ring_vehicles, bool) or int(ring_vehicles) != ring_vehicles or ring_vehicles % arrangement.size:
-            raise ValueError(f"ring vehicles M={ring_vehicles!r} is not a multiple of the cell size {arrangement.size}")
-        cells = int(ring_vehicles) // arrangement.size
+        from .maps import ring_cells
+
+        cells = ring_cells(ring_vehicles, arrangement)
     return HopfAnalysis(model, arrangement).point(h, a, theta, omega, cells, parameter, refine)
 
 

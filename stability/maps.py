@@ -43,7 +43,7 @@ if TYPE_CHECKING:  # xarray is imported where it is used: ``import stability`` s
     from .hopf import HopfBoundary
 
 __all__ = ["StabilityPoint", "NeutralCurve", "StabilityMap", "stability_map", "continuum_modes",
-           "default_headways", "check_headways"]
+           "default_headways", "check_headways", "ring_cells"]
 
 
 @dataclass(frozen=True)
@@ -274,6 +274,28 @@ def check_headways(base: CarFollowingModel, h: ArrayLike) -> None:
                              f"equilibrium is degenerate (no restoring force); expected {lo:g} < h < {hi:g}")
 
 
+def ring_cells(ring_vehicles: int, arrangement: Arrangement) -> int:
+    """The cells of a finite ring of ``ring_vehicles`` vehicles.
+
+    Raises
+    ------
+    ValueError
+        In one line: not a positive integer, or not a multiple of the cell size.
+
+    Examples
+    --------
+    >>> from stability import Arrangement
+    >>> ring_cells(120, Arrangement.uniform(4))
+    30
+    """
+    if isinstance(ring_vehicles, bool) or int(ring_vehicles) != ring_vehicles or ring_vehicles < 1:
+        raise ValueError(f"ring vehicles M must be a positive integer, got {ring_vehicles!r}")
+    if ring_vehicles % arrangement.size:
+        raise ValueError(f"ring vehicles M={ring_vehicles} is not a multiple of the cell size "
+                         f"{arrangement.size} (arrangement {arrangement.label})")
+    return int(ring_vehicles) // arrangement.size
+
+
 def default_headways(model: PlatoonModel, points: int = 61) -> np.ndarray:
     """``points`` headways spread across the open interval
     :attr:`~stability.base.CarFollowingModel.default_headway_range` (for the OVM ``(h_s, h_f)``)."""
@@ -370,20 +392,12 @@ def stability_map(
         if ring_vehicles is None:
             raise ValueError("a ring whose vehicles are drawn or given one by one needs a finite ring "
                              "(--ring-vehicles M)")
-        if ring_vehicles % arrangement.size:
-            raise ValueError(f"ring vehicles M={ring_vehicles} is not a multiple of the cell size "
-                             f"{arrangement.size} (arrangement {arrangement.label})")
-        vehicles = vehicles.repeated(ring_vehicles // arrangement.size)
+        vehicles = vehicles.repeated(ring_cells(ring_vehicles, arrangement))
         arrangement = vehicles.arrangement
     # own delays count as heterogeneous here (LinearRing folds equal ones into the model)
     heterogeneous = vehicles is not None and (not vehicles.is_uniform(scan) or vehicles.own_delays)
     if ring_vehicles is not None:
-        if isinstance(ring_vehicles, bool) or int(ring_vehicles) != ring_vehicles or ring_vehicles < 1:
-            raise ValueError(f"ring vehicles M must be a positive integer, got {ring_vehicles!r}")
-        if ring_vehicles % arrangement.size:
-            raise ValueError(f"ring vehicles M={ring_vehicles} is not a multiple of the cell size "
-                             f"{arrangement.size} (arrangement {arrangement.label})")
-        modes = ring_modes(ring_vehicles // arrangement.size)
+        modes = ring_modes(ring_cells(ring_vehicles, arrangement))
     else:
         modes = continuum_modes(theta_points)
     if vehicles is not None and not heterogeneous:  # one law and one a: the homogeneous ring
