@@ -86,7 +86,10 @@ def residual(ring: LinearRing, lam: complex, theta: float, h: float, a: float,
     (``||P x|| / ||x||`` after three steps), so a small value still proves a small backward error.
     """
     x = np.array([lam])
-    P = ring.mode_matrix(x, theta, h, a, method)[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        P = ring.mode_matrix(x, theta, h, a, method)[0]
+    if not np.all(np.isfinite(P)):  # at a pole of a rational delay treatment: no root
+        return np.inf
     smin = _smallest_singular_value(P)
     absP = ring.mode_matrix(x, theta, h, a, method, absolute=True)[0]
     if P.shape[0] <= 256:
@@ -98,7 +101,10 @@ def residual(ring: LinearRing, lam: complex, theta: float, h: float, a: float,
 
 def _smallest_singular_value(P: np.ndarray) -> float:
     if P.shape[0] <= 256:
-        return float(np.linalg.svd(P, compute_uv=False)[-1])
+        try:
+            return float(np.linalg.svd(P, compute_uv=False)[-1])
+        except np.linalg.LinAlgError:  # (LAPACK did not converge): not accepted as a root
+            return np.inf
     try:
         lu = scipy.linalg.lu_factor(P, check_finite=False)
     except (ValueError, np.linalg.LinAlgError):
@@ -136,15 +142,17 @@ def refine_root(ring: LinearRing, lam0: ArrayLike, theta: float, h: float, a: fl
             with np.errstate(all="ignore"):
                 g = np.exp(ld - _common_scale(ld))
                 step = g[0] * (2 * step_h) / (g[1] - g[2])
-        else:
-            P = ring.mode_matrix(x, theta, h, a, method, partials=pv)
-            dP = (ring.mode_matrix(x + step_h, theta, h, a, method, partials=pv)
-                  - ring.mode_matrix(x - step_h, theta, h, a, method, partials=pv)) / (2 * step_h)[:, None, None]
-            try:
-                tr = np.trace(np.linalg.solve(P, dP), axis1=-2, axis2=-1)
-            except np.linalg.LinAlgError:
-                break
-            step = np.where(tr != 0, 1.0 / tr, 0.0)
+        else:  # (a start on a pole of a rational delay treatment gives no finite step: it stays,
+            # and mode_roots' residual rejects it)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                P = ring.mode_matrix(x, theta, h, a, method, partials=pv)
+                dP = (ring.mode_matrix(x + step_h, theta, h, a, method, partials=pv)
+                      - ring.mode_matrix(x - step_h, theta, h, a, method, partials=pv)) / (2 * step_h)[:, None, None]
+                try:
+                    tr = np.trace(np.linalg.solve(P, dP), axis1=-2, axis2=-1)
+                except np.linalg.LinAlgError:
+                    break
+                step = np.where(tr != 0, 1.0 / tr, 0.0)
         step = np.where(np.isfinite(step), step, 0.0)
         # damp steps that would leave the neighbourhood of the current value
         limit = np.maximum(1.0, 0.25 * np.abs(x))
