@@ -673,6 +673,8 @@ def build_parser():
     from stability.command import CommandParser, finite_float
     from stability.options import add_format, add_option, add_ovf, add_quiet
 
+    from .cli import add_nonlinear_options
+
     num = finite_float
     ap = CommandParser(prog="platoon-branches", description=__doc__.split("\n")[0],
                        epilog="Exit status: 0 done; 2 bad input; 130 interrupted. Progress on stderr.")
@@ -713,15 +715,7 @@ def build_parser():
     add_option(g, "seed", type=int)
     g.add_argument("--perturbation", type=num, default=2.5, help="the up sweep's start: position perturbation, m [2.5]")
     g.add_argument("--speed-perturbation", type=num, default=2.5, help="speed perturbation, m/s [2.5]")
-    g = ap.add_argument_group("nonlinear modifications (as ringsim)")
-    add_option(g, "acc_max", type=num, default=None, shown_default=3.0)
-    add_option(g, "a_brake", type=num, default=None, shown_default=-8.0)
-    add_option(g, "tau_safe", type=num, default=None, shown_default=4.0)
-    add_option(g, "vehicle_length", type=num)
-    g.add_argument("--no-cap", action="store_true", help="no maximum-acceleration cap")
-    g.add_argument("--no-braking", action="store_true", help="no emergency braking")
-    g.add_argument("--allow-negative-speed", action="store_true", help="do not clip speeds at 0")
-    g.add_argument("--linear", action="store_true", help="all three modifications off")
+    add_nonlinear_options(ap.add_argument_group("nonlinear modifications (as ringsim)"))
     g = ap.add_argument_group("output")
     add_format(g)
     g.add_argument("--plot", metavar="PATH", help="write the figure here (.png, .pdf or .svg)")
@@ -735,6 +729,7 @@ def _config_from_args(args) -> RingConfig:
     from stability.models import resolve_base
     from stability.options import OPTIONS
 
+    from .cli import nonlinear_modifications
     from .config import Perturbation
 
     if args.N is not None and args.arrangement:
@@ -748,22 +743,8 @@ def _config_from_args(args) -> RingConfig:
     model = PlatoonModel(args.model, base=base, p=OPTIONS["p"].default if args.p is None else args.p,
                          delay=args.delay, delay_bwd=args.delay_bwd, delay_target=args.delay_target,
                          reaction_delay=args.reaction_delay)
-    cap = not (args.linear or args.no_cap)
-    braking = not (args.linear or args.no_braking)
-    for name, flag, on, switch in (("acc_max", "--acc-max", cap, "--no-cap"),
-                                   ("a_brake", "--a-brake", braking, "--no-braking"),
-                                   ("tau_safe", "--tau-safe", braking, "--no-braking")):
-        if getattr(args, name) is not None and not on:
-            raise ValueError(f"{flag} has no effect with {'--linear' if args.linear else switch}")
-
-    def opt(name: str) -> float:
-        val = getattr(args, name)
-        return OPTIONS[name].default if val is None else val
-
     return RingConfig(model=model, arrangement=arrangement, vehicles=args.vehicles, L=args.h * args.vehicles,
-                      dt=args.dt, a=args.a, a_max=opt("acc_max"), a_brake=opt("a_brake"), tau_safe=opt("tau_safe"),
-                      vehicle_length=args.vehicle_length, cap_acceleration=cap, emergency_braking=braking,
-                      nonnegative_speed=not (args.linear or args.allow_negative_speed),
+                      dt=args.dt, a=args.a, **nonlinear_modifications(args),  # type: ignore[arg-type]
                       perturbation=Perturbation(args.perturbation, args.speed_perturbation), seed=args.seed,
                       T=args.step_time)
 

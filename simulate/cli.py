@@ -37,7 +37,7 @@ from dataclasses import replace
 
 from stability.command import EXIT_FAILED, EXIT_OK, CommandParser, finite_float, float_or_inf, run_command, version
 
-__all__ = ["main", "build_parser", "config_from_args"]
+__all__ = ["main", "build_parser", "config_from_args", "add_nonlinear_options", "nonlinear_modifications"]
 
 PROG = "ringsim"
 
@@ -125,15 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--force", action="store_true",
                    help="run work beyond the size limits (about 1e10 vehicle-steps or 4 GiB), or a "
                         "--linear run with a time step beyond the scheme's stability limit")
-    g = p.add_argument_group("nonlinear modifications")
-    add_option(g, "acc_max", type=num, default=None, shown_default=D["acc_max"])
-    add_option(g, "a_brake", type=num, default=None, shown_default=D["a_brake"])
-    add_option(g, "tau_safe", type=num, default=None, shown_default=D["tau_safe"])
-    add_option(g, "vehicle_length", type=num)
-    g.add_argument("--no-cap", action="store_true", help="no maximum-acceleration cap")
-    g.add_argument("--no-braking", action="store_true", help="no emergency braking")
-    g.add_argument("--allow-negative-speed", action="store_true", help="do not clip speeds at 0")
-    g.add_argument("--linear", action="store_true", help="all three modifications off")
+    add_nonlinear_options(p.add_argument_group("nonlinear modifications"))
     g = p.add_argument_group("output")
     g.add_argument("--save-interval", type=num, default=1.0, help="seconds between stored frames [1]")
     g.add_argument("--settle-tol", type=num, default=0.1, help="headway spread tolerance for 'settled', m [0.1]")
@@ -145,6 +137,41 @@ def build_parser() -> argparse.ArgumentParser:
     add_quiet(g, legacy_no_progress=True)
     g.add_argument("--backend", choices=("numba", "python"), default="numba", help="time-stepping kernel [numba]")
     return p
+
+
+def add_nonlinear_options(group) -> None:
+    """The paper's nonlinear modifications as options (``ringsim``, ``platoon-branches``): their
+    values and the switches that turn them off (:func:`nonlinear_modifications` reads them)."""
+    from stability.options import add_option
+
+    for name in ("acc_max", "a_brake", "tau_safe"):
+        add_option(group, name, type=finite_float, default=None, shown_default=DEFAULTS[name])
+    add_option(group, "vehicle_length", type=finite_float)
+    group.add_argument("--no-cap", action="store_true", help="no maximum-acceleration cap")
+    group.add_argument("--no-braking", action="store_true", help="no emergency braking")
+    group.add_argument("--allow-negative-speed", action="store_true", help="do not clip speeds at 0")
+    group.add_argument("--linear", action="store_true", help="all three modifications off")
+
+
+def nonlinear_modifications(args: argparse.Namespace) -> dict[str, object]:
+    """:class:`~simulate.RingConfig` keywords of the options of :func:`add_nonlinear_options`.
+
+    Raises
+    ------
+    ValueError
+        One line, for a value that its switch turns off (``--acc-max`` with ``--no-cap`` ...).
+    """
+    linear = args.linear
+    cap = not (linear or args.no_cap)
+    braking = not (linear or args.no_braking)
+    for name, flag, on, switch in (("acc_max", "--acc-max", cap, "--no-cap"),
+                                   ("a_brake", "--a-brake", braking, "--no-braking"),
+                                   ("tau_safe", "--tau-safe", braking, "--no-braking")):
+        if _given(args, name) and not on:
+            raise ValueError(f"{flag} has no effect with {'--linear' if linear else switch}")
+    return dict(a_max=_value(args, "acc_max"), a_brake=_value(args, "a_brake"), tau_safe=_value(args, "tau_safe"),
+                vehicle_length=args.vehicle_length, cap_acceleration=cap, emergency_braking=braking,
+                nonnegative_speed=not (linear or args.allow_negative_speed))
 
 
 def _given(args: argparse.Namespace, name: str) -> bool:
@@ -205,20 +232,11 @@ def config_from_args(args: argparse.Namespace):
             if _given(args, name) and name in unused and not (name == "delay_noise" and noise is None):
                 raise ValueError(f"{flag} has no effect: {unused[name]}")
     vehicle_ring, arrangement = _vehicle_ring(args, arrangement)
-    linear = args.linear
-    cap = not (linear or args.no_cap)
-    braking = not (linear or args.no_braking)
-    for name, flag, on, switch in (("acc_max", "--acc-max", cap, "--no-cap"),
-                                   ("a_brake", "--a-brake", braking, "--no-braking"),
-                                   ("tau_safe", "--tau-safe", braking, "--no-braking")):
-        if _given(args, name) and not on:
-            raise ValueError(f"{flag} has no effect with {'--linear' if linear else switch}")
+    modifications = nonlinear_modifications(args)
     try:
         return RingConfig(
             model=model, arrangement=arrangement, vehicles=args.vehicles, L=args.L, T=args.T, dt=args.dt,
-            a=args.a, a_max=_value(args, "acc_max"), a_brake=_value(args, "a_brake"),
-            tau_safe=_value(args, "tau_safe"), vehicle_length=args.vehicle_length, cap_acceleration=cap,
-            emergency_braking=braking, nonnegative_speed=not (linear or args.allow_negative_speed),
+            a=args.a, **modifications,  # type: ignore[arg-type]
             perturbation=Perturbation(args.perturbation, args.speed_perturbation, args.mode),
             delay_noise=noise, seed=args.seed, save_interval=args.save_interval,
             settle_tol=args.settle_tol, vehicle_ring=vehicle_ring, integrator=args.integrator,
