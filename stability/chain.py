@@ -167,7 +167,7 @@ class ChainDeterminant:
         ``mu_1 = prod_p (-d_p / u_p) kappa_p`` and ``mu_2 = prod_p (w_p / u_p) / mu_1``, where
         ``d_p`` is the leader's diagonal entry times that of the tail ahead. Each of these
         factors is a low-degree function of ``lambda`` and the partials (``kappa_p`` stays near 1
-        while the backward couplings are weak), so :meth:`phase_steps` can follow
+        while the backward couplings are weak), so :meth:`steps` can follow
         ``arg det P`` factor by factor, however many times the whole product winds.
 
         Parameters
@@ -228,12 +228,6 @@ class ChainDeterminant:
         is_tail[self.tail[self.tail >= 0]] = True
         return _phase_steps(phases, moduli, self.n, self.leader.size, self.free, is_leader, is_tail)
 
-    def phase_steps(self, ph0: np.ndarray, ph1: np.ndarray, mod0: np.ndarray,
-                    mod1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`steps` from points with phases ``ph0`` to ``ph1`` (shapes ``(K, F)`` and
-        ``(K, 2)``): results of shape ``(K,)``."""
-        steps, flag = self.steps(np.stack((ph0, ph1), axis=1), np.stack((mod0, mod1), axis=1))
-        return steps[:, 0], flag[:, 0]
 
 
 @njit(cache=True)

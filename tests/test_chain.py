@@ -179,7 +179,7 @@ def test_chain_phase_steps_follow_the_dense_phase():
         ring = LinearRing(PlatoonModel(conn, delay=0.5), arr, _heterogeneous(arr, rng))
         path = 1j * np.linspace(0.02, 2.0, 1501)
         ld, ph, mod = ring.chain_factors(path, 0.0, "exact", ring.partial_values(22.0, 0.7))
-        steps, flag = ring.chain.phase_steps(ph[:-1], ph[1:], mod[:-1], mod[1:])
+        steps, flag = (x[0] for x in ring.chain.steps(ph[None], mod[None]))
         sign, _ = np.linalg.slogdet(ring.mode_matrix(path, 0.0, 22.0, 0.7))
         dense = np.diff(np.unwrap(np.angle(sign)))
         assert not flag.any()
