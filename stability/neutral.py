@@ -719,7 +719,7 @@ class NeutralSolver:
 
         ``g`` is a complex function of two real unknowns, so a zero inside a cell of a grid
         shows as a winding of its phase around the cell (the degree of the map). The phase is
-        followed factor by factor (:meth:`.ChainDeterminant.phase_steps`): every edge along
+        followed factor by factor (:meth:`.ChainDeterminant.steps`): every edge along
         which some factor turns by more than ``pi/4`` is subdivided until none does, so a coarse
         grid suffices (frequencies 15 % apart and ``0.5 / tau``; ``sigma`` geometric from
         ``1e-6 sigma_max`` and uniform). Each cell of nonzero winding starts a Newton iteration
