@@ -187,8 +187,8 @@ def canonical_rotation(arrangement: Arrangement) -> Arrangement:
     return Arrangement(pl[best:] + pl[:best])
 
 
-def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (default 95 %).
+def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (SciPy's ``binomtest``); ``nan`` without trials.
 
     Examples
     --------
@@ -198,11 +198,10 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -
     """
     if trials <= 0:
         return (math.nan, math.nan)
-    p = successes / trials
-    den = 1 + z**2 / trials
-    mid = (p + z**2 / (2 * trials)) / den
-    half = z * math.sqrt(p * (1 - p) / trials + z**2 / (4 * trials**2)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(successes), int(trials)).proportion_ci(confidence, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
 # -- one ring ------------------------------------------------------------------------------------

@@ -111,6 +111,11 @@ def test_sampling_is_reproducible_and_has_the_right_composition():
     assert parse_sizes("2:1,6:3") == {2: 0.25, 6: 0.75}
     lo, hi = wilson_interval(5, 10)
     assert lo < 0.5 < hi and hi - 0.5 == pytest.approx(0.5 - lo)
+    for k, n in [(0, 10), (3, 10), (57, 100), (1, 1)]:  # Wilson's closed form, z = 1.96
+        z, p = 1.959963984540054, k / n
+        mid, half = p + z**2 / (2 * n), z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2))
+        want = (max(0.0, (mid - half) / (1 + z**2 / n)), min(1.0, (mid + half) / (1 + z**2 / n)))
+        assert wilson_interval(k, n) == pytest.approx(want, rel=1e-12, abs=1e-15)
 
 
 def test_optimize_exhaustive_counts_necklaces_and_finds_the_minimum():
